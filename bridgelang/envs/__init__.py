@@ -1,0 +1,1 @@
+"""The LIBERO environment layer: suites and tasks, protocol constants, env, scene view."""

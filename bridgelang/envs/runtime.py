@@ -1,0 +1,45 @@
+"""Process set-up that must happen before MuJoCo, robosuite or numpy's BLAS are loaded.
+
+- headless rendering by default (``MUJOCO_GL=egl`` works on Mesa's llvmpipe);
+- one thread per worker: two unpinned processes on two cores run slower than one;
+- robosuite's "No private macro file found!" noise: we write the private macro file it asks
+  for (a copy of its defaults), which is exactly what its own setup script does.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import shutil
+
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def pin_threads() -> None:
+    for var in THREAD_VARS:
+        os.environ.setdefault(var, "1")
+
+
+def headless() -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
+        os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+
+def ensure_robosuite_macros() -> None:
+    spec = importlib.util.find_spec("robosuite")
+    if spec is None or not spec.submodule_search_locations:
+        return
+    root = list(spec.submodule_search_locations)[0]
+    private = os.path.join(root, "macros_private.py")
+    if not os.path.exists(private):
+        try:
+            shutil.copyfile(os.path.join(root, "macros.py"), private)
+        except OSError:  # read-only site-packages: the warning stays, nothing breaks
+            pass
+
+
+def prepare() -> None:
+    pin_threads()
+    headless()
+    ensure_robosuite_macros()

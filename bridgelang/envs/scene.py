@@ -1,0 +1,173 @@
+"""A read-only view of the privileged simulator state, for reference and oracle components.
+
+It exposes poses, bounding boxes, joints and region sites, and the BDDL's object and fixture
+lists. It deliberately does not expose the BDDL goal (``goal_state``, ``obj_of_interest``):
+components that read the scene still decide what to do from language alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned world-frame box."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @property
+    def center(self) -> np.ndarray:
+        return (self.lo + self.hi) / 2
+
+    @property
+    def size(self) -> np.ndarray:
+        return self.hi - self.lo
+
+
+class SceneView:
+    """Privileged state of one LIBERO env. Rebuild after every reset (hard resets reload the model)."""
+
+    def __init__(self, libero_env):
+        inner = libero_env.env
+        self._env = inner
+        self._model = inner.sim.model._model
+        self._data = inner.sim.data._data
+        problem = inner.parsed_problem
+        self.objects: dict[str, str] = _instances(problem["objects"])
+        self.fixtures: dict[str, str] = _instances(problem["fixtures"])
+        self.regions: tuple[str, ...] = tuple(problem["regions"])
+        self._body_id = dict(inner.obj_body_id)
+        self._geoms = {name: self._subtree_geoms(bid) for name, bid in self._body_id.items()}
+
+    # -- names -------------------------------------------------------------------------------
+    def category(self, name: str) -> str:
+        return {**self.fixtures, **self.objects}[name]
+
+    def _subtree_geoms(self, root: int) -> np.ndarray:
+        m = self._model
+        bodies = {root}
+        for b in range(root + 1, m.nbody):  # children always follow their parent
+            if m.body_parentid[b] in bodies:
+                bodies.add(b)
+        solid = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        return np.flatnonzero(np.isin(m.geom_bodyid, list(bodies)) & solid)
+
+    # -- poses -------------------------------------------------------------------------------
+    def pos(self, name: str) -> np.ndarray:
+        return self._data.xpos[self._body_id[name]].copy()
+
+    def quat(self, name: str) -> np.ndarray:
+        """(w, x, y, z)."""
+        return self._data.xquat[self._body_id[name]].copy()
+
+    def rotation(self, name: str) -> np.ndarray:
+        return self._data.xmat[self._body_id[name]].reshape(3, 3).copy()
+
+    def has_body(self, name: str) -> bool:
+        return name in self._body_id
+
+    def box(self, name: str) -> Box:
+        if name not in self._geoms:
+            raise KeyError(f"no simulated body named {name!r}; bodies: {', '.join(sorted(self._geoms))}")
+        return self.geoms_box(self._geoms[name])
+
+    def local_box(self, name: str) -> Box:
+        """The body's solid geometry in its own frame: sizes that do not change as it tilts."""
+        world = self._corners(self._geoms[name])
+        local = (world - self.pos(name)) @ self.rotation(name)
+        return Box(local.min(0), local.max(0))
+
+    def obstacle_boxes(self, exclude: tuple[str, ...] = ()) -> list[tuple[str, Box]]:
+        """World boxes of every solid geom of every object and fixture not excluded."""
+        out = []
+        for name, geoms in self._geoms.items():
+            if name in exclude:
+                continue
+            out.extend((name, self.geoms_box([g])) for g in geoms)
+        return out
+
+    def _corners(self, geom_ids) -> np.ndarray:
+        m, d = self._model, self._data
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        corners = []
+        for g in geom_ids:
+            local = m.geom_aabb[g, :3] + signs * m.geom_aabb[g, 3:]
+            corners.append(d.geom_xpos[g] + local @ d.geom_xmat[g].reshape(3, 3).T)
+        return np.concatenate(corners)
+
+    def geoms_box(self, geom_ids) -> Box:
+        pts = self._corners(geom_ids)
+        return Box(pts.min(0), pts.max(0))
+
+    def geom_box(self, geom_name: str) -> Box:
+        import mujoco
+
+        gid = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_GEOM, geom_name)
+        if gid < 0:
+            raise KeyError(f"unknown geom {geom_name!r}")
+        return self.geoms_box([gid])
+
+    def site_pos(self, site: str) -> np.ndarray:
+        return self._env.sim.data.get_site_xpos(site).copy()
+
+    def site_size(self, site: str) -> np.ndarray:
+        return self._env.sim.model.site_size[self._env.sim.model.site_name2id(site)].copy()
+
+    def has_site(self, site: str) -> bool:
+        return site in self._env.sim.model.site_names
+
+    def joint(self, joint: str) -> float:
+        return float(self._env.sim.data.get_joint_qpos(joint))
+
+    def has_joint(self, joint: str) -> bool:
+        return joint in self._env.sim.model.joint_names
+
+    # -- robot -------------------------------------------------------------------------------
+    def eef_pos(self) -> np.ndarray:
+        return self._env.sim.data.site_xpos[self._env.robots[0].eef_site_id].copy()
+
+    def eef_rotation(self) -> np.ndarray:
+        return self._env.sim.data.site_xmat[self._env.robots[0].eef_site_id].reshape(3, 3).copy()
+
+    def gripper_qpos(self) -> np.ndarray:
+        robot = self._env.robots[0]
+        return np.array([self._env.sim.data.qpos[i] for i in robot._ref_gripper_joint_pos_indexes])
+
+    def gripper_gap(self) -> float:
+        q = self.gripper_qpos()
+        return float(q[0] - q[1])
+
+    def in_contact(self, name_a: str, name_b: str) -> bool:
+        a, b = set(self._geoms[name_a].tolist()), set(self._geoms[name_b].tolist())
+        d = self._data
+        for i in range(d.ncon):
+            g1, g2 = d.contact[i].geom1, d.contact[i].geom2
+            if (g1 in a and g2 in b) or (g1 in b and g2 in a):
+                return True
+        return False
+
+    def gripper_touches(self, name: str) -> bool:
+        own = set(self._geoms[name].tolist())
+        robot_geoms = self._robot_geoms()
+        d = self._data
+        for i in range(d.ncon):
+            g1, g2 = d.contact[i].geom1, d.contact[i].geom2
+            if (g1 in own and g2 in robot_geoms) or (g2 in own and g1 in robot_geoms):
+                return True
+        return False
+
+    def _robot_geoms(self) -> set[int]:
+        if not hasattr(self, "_robot_geom_cache"):
+            gripper = self._env.robots[0].gripper
+            names = list(gripper.contact_geoms) if hasattr(gripper, "contact_geoms") else []
+            ids = {self._env.sim.model.geom_name2id(n) for n in names}
+            self._robot_geom_cache = ids
+        return self._robot_geom_cache
+
+
+def _instances(by_category: dict[str, list[str]]) -> dict[str, str]:
+    return {inst: cat for cat, insts in by_category.items() for inst in insts}

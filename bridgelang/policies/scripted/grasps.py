@@ -1,0 +1,106 @@
+"""Where and how to grasp an object, from its shape in the privileged scene.
+
+Bowls, mugs and ramekins are pinched at the rim wall; everything else is taken top-down
+across its narrower side. A rim grasp picks the side with the most free space around the
+fingers, so a cabinet wall or a neighbouring bowl does not block the hand.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridgelang.policies.scripted.motion import FINGERTIP_BELOW_EEF
+
+RIM_KINDS = ("bowl", "mug", "ramekin", "cup")
+RIM_WALL_INSET = 0.008  # m: from the outer edge to the middle of a bowl's wall
+RIM_DEPTH = 0.018  # m: how far below the rim top the fingers pinch
+TOP_DEPTH = 0.03  # m: how far below a box's top the fingers pinch
+FLOOR_CLEARANCE = 0.004  # m: fingertips stay this far above the surface underneath
+FINGER_REACH = 0.055  # m: half the span the open hand needs around the grasp point
+
+
+@dataclass(frozen=True)
+class Grasp:
+    pos: np.ndarray  # eef target
+    yaw: float  # 0 closes the fingers along world y
+    kind: str  # "rim" or "top"
+
+
+def yaw_closing_along(direction: np.ndarray) -> float:
+    return float(np.arctan2(-direction[0], direction[1]))
+
+
+def is_rim_object(category: str) -> bool:
+    return any(k in category for k in RIM_KINDS)
+
+
+def plan_grasp(scene, name: str) -> Grasp:
+    if is_rim_object(scene.category(name)):
+        return rim_grasp(scene, name)
+    return top_grasp(scene, name)
+
+
+def top_grasp(scene, name: str) -> Grasp:
+    world, local, rot = scene.box(name), scene.local_box(name), scene.rotation(name)
+    # close across the narrower horizontal side of the object
+    axis = 0 if local.size[0] <= local.size[1] else 1
+    closing = rot[:, axis].copy()
+    closing[2] = 0.0
+    if np.linalg.norm(closing) < 1e-6:
+        closing = np.array([0.0, 1.0, 0.0])
+    height = world.size[2]
+    z = max(world.hi[2] - min(TOP_DEPTH, 0.5 * height), world.lo[2] + FINGERTIP_BELOW_EEF + FLOOR_CLEARANCE)
+    return Grasp(np.array([world.center[0], world.center[1], z]), yaw_closing_along(closing), "top")
+
+
+def rim_points(scene, name: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(rim point, outward radial direction) on four sides, in world coordinates.
+
+    Taken in the body frame so a tilted bowl is pinched where its rim really is. The side
+    that reaches furthest (a mug's handle) is left out.
+    """
+    local, rot, origin = scene.local_box(name), scene.rotation(name), scene.pos(name)
+    reach = {(0, 1): local.hi[0], (0, -1): -local.lo[0], (1, 1): local.hi[1], (1, -1): -local.lo[1]}
+    radius = min(reach.values())
+    handle = max(reach, key=reach.get) if max(reach.values()) > radius + 0.015 else None
+    out = []
+    for (axis, sign), _ in reach.items():
+        if (axis, sign) == handle:
+            continue
+        p = np.zeros(3)
+        p[axis] = sign * (radius - RIM_WALL_INSET)
+        p[2] = local.hi[2]
+        radial = rot[:, axis] * sign
+        radial[2] = 0.0
+        out.append((origin + rot @ p, radial / max(np.linalg.norm(radial), 1e-9)))
+    return out
+
+
+def clearance(obstacles, point: np.ndarray, z_low: float) -> float:
+    """Free distance in xy from ``point`` to the nearest obstacle that reaches above ``z_low``."""
+    best = 1.0
+    for _, box in obstacles:
+        if box.hi[2] < z_low:
+            continue
+        dx = max(box.lo[0] - point[0], 0.0, point[0] - box.hi[0])
+        dy = max(box.lo[1] - point[1], 0.0, point[1] - box.hi[1])
+        best = min(best, float(np.hypot(dx, dy)))
+    return best
+
+
+def rim_grasp(scene, name: str) -> Grasp:
+    obstacles = scene.obstacle_boxes(exclude=(name,))
+    options = []
+    for point, radial in rim_points(scene, name):
+        z = point[2] - RIM_DEPTH
+        fingers = [point + radial * 0.02, point - radial * 0.02]
+        free = min(clearance(obstacles, f, z - FINGERTIP_BELOW_EEF) for f in fingers)
+        side_room = clearance(obstacles, point + radial * FINGER_REACH, z)
+        # prefer free fingers, then room behind the outer finger, then the rim's high side
+        options.append((min(free, 0.04) + 0.5 * min(side_room, 0.06) + 0.5 * point[2], point, radial))
+    _, point, radial = max(options, key=lambda o: o[0])
+    pos = point.copy()
+    pos[2] -= RIM_DEPTH
+    return Grasp(pos, yaw_closing_along(radial), "rim")

@@ -1,0 +1,91 @@
+"""Low-level motion for the scripted policy: servo the hand to a pose, open or close.
+
+Actions are OSC_POSE deltas: position in [-1, 1] scales to at most 5 cm a step; rotation is a
+world-frame axis-angle scaled so 1 is 0.5 rad. Every generator here yields actions and returns
+whether it reached its goal, so skills can be written as straight-line code with ``yield from``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+OPEN, CLOSE = -1.0, 1.0
+POS_SCALE = 0.05  # m per unit action
+ROT_SCALE = 0.5  # rad per unit action
+
+# The hand pointing straight down with its fingers closing along world y (LIBERO's start
+# pose): the hand's x axis, along which the fingers close, is world y.
+DOWN = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+FINGERTIP_BELOW_EEF = 0.012  # m: the fingertips reach this far below the eef site
+
+
+def rot_z(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_x(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def axis_angle(r: np.ndarray) -> np.ndarray:
+    """The rotation vector of a rotation matrix."""
+    cos = np.clip((np.trace(r) - 1) / 2, -1.0, 1.0)
+    angle = np.arccos(cos)
+    if angle < 1e-6:
+        return np.zeros(3)
+    if np.pi - angle < 1e-4:  # near 180 degrees: read the axis off the diagonal
+        axis = np.sqrt(np.maximum((np.diag(r) + 1) / 2, 0.0))
+        k = int(np.argmax(axis))
+        axis[(k + 1) % 3] *= np.sign(r[k, (k + 1) % 3]) or 1.0
+        axis[(k + 2) % 3] *= np.sign(r[k, (k + 2) % 3]) or 1.0
+        return angle * axis / np.linalg.norm(axis)
+    vec = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    return angle * vec / (2 * np.sin(angle))
+
+
+def down(yaw: float = 0.0) -> np.ndarray:
+    return rot_z(yaw) @ DOWN
+
+
+def nearest_grasp_yaw(yaw: float, current: np.ndarray) -> float:
+    """A parallel gripper is symmetric under a half turn: pick the equivalent yaw nearest now."""
+    closing = current[:, 0]  # the hand's x axis: the direction the fingers close along
+    now = np.arctan2(-closing[0], closing[1])  # yaw 0 closes along world y
+    options = [yaw + k * np.pi for k in (-2, -1, 0, 1, 2)]
+    return min(options, key=lambda y: abs(np.angle(np.exp(1j * (y - now)))))
+
+
+def action(scene, pos, rot: np.ndarray, grip: float, speed: float = 1.0, gain: float = 1.0) -> np.ndarray:
+    d_pos = (np.asarray(pos) - scene.eef_pos()) * gain / POS_SCALE
+    limit = max(speed, 1e-3)
+    d_pos = np.clip(d_pos, -limit, limit)
+    d_rot = np.clip(axis_angle(rot @ scene.eef_rotation().T) / ROT_SCALE, -1.0, 1.0)
+    return np.concatenate([d_pos, d_rot, [grip]])
+
+
+def rot_error(scene, rot: np.ndarray) -> float:
+    return float(np.linalg.norm(axis_angle(rot @ scene.eef_rotation().T)))
+
+
+def move(scene, pos, rot, grip, *, tol=0.01, rot_tol=0.08, speed=1.0, max_steps=60):
+    """Servo to ``pos``/``rot``; return True once within tolerance, False after ``max_steps``."""
+    pos = np.asarray(pos, dtype=float)
+    for _ in range(max_steps):
+        if np.linalg.norm(pos - scene.eef_pos()) < tol and rot_error(scene, rot) < rot_tol:
+            return True
+        yield action(scene, pos, rot, grip, speed)
+    return False
+
+
+def hold(scene, rot, grip, steps: int):
+    """Stay put while the gripper opens or closes."""
+    pos = scene.eef_pos()
+    for _ in range(steps):
+        yield action(scene, pos, rot, grip)

@@ -1,0 +1,117 @@
+"""ScriptedPolicy: compiles the instruction into skills and runs them on privileged state.
+
+A reference policy, not a VLA. When the instruction carries a plan after ``?`` it executes the
+plan if every step compiles and grounds in the scene, otherwise the task part. It never reads
+the BDDL goal, and it is deterministic (the seed is accepted and unused).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bridgelang.policies import PolicyInfo
+from bridgelang.policies.scripted import motion as m
+from bridgelang.policies.scripted import skills as sk
+from bridgelang.policies.scripted.grounding import GroundingError, candidates, ground_object
+from bridgelang.policies.scripted.language import LanguageError, Skill, compile_instruction, split_instruction
+from bridgelang.policies.scripted.targets import resolve_place
+
+IDLE = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+
+
+class ScriptedPolicy:
+    info = PolicyInfo(
+        name="scripted",
+        kind="reference",
+        needs_cameras=False,
+        privileged=True,
+        deterministic=True,
+        description="privileged-state scripted skill executor (reference policy, not a VLA)",
+    )
+
+    def __init__(self, disabled_skills: tuple[str, ...] = ()):
+        self.disabled_skills = tuple(disabled_skills)
+        self._program = None
+        self.followed = None  # "plan" or "task": which part of the instruction was executed
+        self.skills: list[Skill] = []
+
+    def reset(self, instruction: str, seed: int) -> None:
+        self.instruction = instruction
+        self._program = None
+
+    def act(self, obs) -> np.ndarray:
+        if obs.scene is None:
+            raise ValueError("the scripted policy needs the privileged scene (privileged=True)")
+        if self._program is None:
+            self._program = self._run(obs.scene)
+        try:
+            return next(self._program)
+        except StopIteration:
+            return IDLE.copy()
+
+    # -- compile -----------------------------------------------------------------------------
+    def choose_skills(self, scene) -> list[Skill]:
+        task, plan = split_instruction(self.instruction)
+        if plan is not None:
+            try:
+                skills = compile_instruction(plan)
+                check_grounded(scene, skills)
+                self.followed = "plan"
+                return skills
+            except (LanguageError, GroundingError, ValueError):
+                pass
+        self.followed = "task"
+        return compile_instruction(task)
+
+    # -- run ---------------------------------------------------------------------------------
+    def _run(self, scene):
+        self.skills = self.choose_skills(scene)
+        hand, memory = sk.Hand(), {"last": None}
+        for skill in self.skills:
+            if skill.verb in self.disabled_skills:
+                continue
+            yield from self._execute(scene, hand, memory, skill)
+        while True:
+            yield m.action(scene, scene.eef_pos(), m.down(hand.yaw), m.OPEN)
+
+    def _execute(self, scene, hand, memory, skill: Skill):
+        if skill.verb == "pick":
+            name = _object(scene, skill.obj, skill.qualifier, memory)
+            memory["last"] = name
+            yield from sk.pick(scene, hand, name)
+        elif skill.verb == "place":
+            for name in _objects(scene, skill, hand, memory):
+                if hand.held != name:
+                    ok = yield from sk.pick(scene, hand, name)
+                    if not ok:
+                        continue
+                target_phrase = memory["target"] if skill.target == "it" else skill.target
+                target = resolve_place(scene, skill.relation, target_phrase or "")
+                memory["target"], memory["last"] = target_phrase, name
+                yield from sk.place(scene, hand, target.xy, target.surface_z, inside=target.inside)
+        else:
+            raise LanguageError(f"the scripted policy has no {skill.verb!r} skill yet")
+
+
+def _object(scene, phrase, qualifier, memory) -> str:
+    if phrase in (None, "it"):
+        if memory["last"] is None:
+            raise LanguageError("'it' refers to nothing")
+        return memory["last"]
+    return ground_object(scene, phrase, qualifier)
+
+
+def _objects(scene, skill: Skill, hand, memory) -> list[str]:
+    if skill.obj and skill.obj.startswith("each "):
+        return candidates(scene, skill.obj[5:])
+    if skill.obj in (None, "it") and hand.held:
+        return [hand.held]
+    return [_object(scene, skill.obj, skill.qualifier, memory)]
+
+
+def check_grounded(scene, skills: list[Skill]) -> None:
+    """Raise unless every named object of every skill is in the scene."""
+    for s in skills:
+        for phrase in (s.obj, s.target):
+            if phrase and phrase != "it":
+                candidates(scene, phrase.removeprefix("each "))

@@ -1,0 +1,106 @@
+"""Skills as generators of actions: pick, place and the articulated ones.
+
+Each skill reads the live scene every step, yields 7-D actions and returns True when its
+own check says it worked. ``Hand`` carries what one skill leaves for the next (what is held).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridgelang.policies.scripted import motion as m
+from bridgelang.policies.scripted.grasps import plan_grasp
+
+APPROACH_HEIGHT = 0.10  # m above the grasp point before descending
+LIFT_HEIGHT = 0.12  # m lifted after a grasp
+CARRY_MARGIN = 0.06  # m: a carried object's bottom clears every obstacle on the way by this
+RELEASE_GAP = 0.015  # m: an object is let go this far above the surface under it
+MIN_HELD_GAP = 0.004  # rad-ish finger gap: below this the fingers closed on nothing
+MIN_LIFT = 0.02  # m an object must rise for a grasp to count
+GRASP_TRIES = 3
+
+
+@dataclass
+class Hand:
+    held: str | None = None
+    yaw: float = 0.0
+
+
+def rot_for(yaw: float) -> np.ndarray:
+    return m.down(yaw)
+
+
+def pick(scene, hand: Hand, name: str):
+    for _attempt in range(GRASP_TRIES):
+        grasp = plan_grasp(scene, name)
+        yaw = m.nearest_grasp_yaw(grasp.yaw, scene.eef_rotation())
+        rot = rot_for(yaw)
+        start_z = scene.pos(name)[2]
+        above = grasp.pos + np.array([0.0, 0.0, APPROACH_HEIGHT])
+        above[2] = max(above[2], scene.eef_pos()[2] if _attempt == 0 else above[2])
+        yield from m.move(scene, _over(scene, above), rot, m.OPEN, tol=0.03, max_steps=60)
+        yield from m.move(scene, above, rot, m.OPEN, tol=0.012, max_steps=60)
+        yield from m.move(scene, grasp.pos, rot, m.OPEN, tol=0.006, speed=0.5, max_steps=60)
+        yield from m.hold(scene, rot, m.CLOSE, 12)
+        lift = scene.eef_pos() + np.array([0.0, 0.0, LIFT_HEIGHT])
+        yield from m.move(scene, lift, rot, m.CLOSE, tol=0.02, speed=0.6, max_steps=40)
+        if holding(scene, name, start_z):
+            hand.held, hand.yaw = name, yaw
+            return True
+        yield from m.hold(scene, rot, m.OPEN, 8)
+    return False
+
+
+def _over(scene, target: np.ndarray) -> np.ndarray:
+    """A waypoint above ``target`` at the current height: travel high, then descend."""
+    here = scene.eef_pos()
+    return np.array([target[0], target[1], max(here[2], target[2])])
+
+
+def holding(scene, name: str, start_z: float) -> bool:
+    return (
+        scene.gripper_gap() > MIN_HELD_GAP
+        and scene.pos(name)[2] > start_z + MIN_LIFT
+        and scene.gripper_touches(name)
+    )
+
+
+def carry_height(scene, name: str, xy_from, xy_to) -> float:
+    """Lowest hand height at which the held object's bottom clears everything on the way."""
+    below = scene.eef_pos()[2] - scene.box(name).lo[2]
+    top = 0.0
+    a, b = np.asarray(xy_from[:2]), np.asarray(xy_to[:2])
+    for _, box in scene.obstacle_boxes(exclude=(name,)):
+        if _segment_hits_box(a, b, box, pad=0.08):
+            top = max(top, box.hi[2])
+    return top + CARRY_MARGIN + below
+
+
+def _segment_hits_box(a, b, box, pad: float) -> bool:
+    for t in np.linspace(0.0, 1.0, 12):
+        p = a + t * (b - a)
+        if box.lo[0] - pad <= p[0] <= box.hi[0] + pad and box.lo[1] - pad <= p[1] <= box.hi[1] + pad:
+            return True
+    return False
+
+
+def place(scene, hand: Hand, target_xy, surface_z: float, *, inside: bool = False, release_gap=RELEASE_GAP):
+    """Carry the held object over ``target_xy`` and set it down on ``surface_z``."""
+    name = hand.held
+    rot = rot_for(hand.yaw)
+    offset = scene.pos(name)[:2] - scene.eef_pos()[:2]  # where the object hangs from the hand
+    goal_xy = np.asarray(target_xy[:2]) - offset
+    z = carry_height(scene, name, scene.eef_pos(), goal_xy)
+    here = scene.eef_pos()
+    yield from m.move(scene, [here[0], here[1], max(z, here[2])], rot, m.CLOSE, tol=0.02, max_steps=40)
+    yield from m.move(scene, [goal_xy[0], goal_xy[1], max(z, here[2])], rot, m.CLOSE, tol=0.015, max_steps=80)
+    below = scene.eef_pos()[2] - scene.box(name).lo[2]
+    release_z = surface_z + release_gap + below
+    yield from m.move(scene, [goal_xy[0], goal_xy[1], release_z], rot, m.CLOSE, tol=0.008, speed=0.4, max_steps=60)
+    yield from m.hold(scene, rot, m.OPEN, 10)
+    hand.held = None
+    up = scene.eef_pos() + np.array([0.0, 0.0, 0.10])
+    yield from m.move(scene, up, rot, m.OPEN, tol=0.02, max_steps=30)
+    return True

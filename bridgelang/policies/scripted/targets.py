@@ -1,0 +1,51 @@
+"""Where a place or push target is: an object's top, a container's inside, a fixture's region."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bridgelang.policies.scripted.grounding import BESIDE_OFFSET, RIGHT, Place, candidates, singular
+
+# Sites on a fixture that "on the <fixture>" means, best first.
+ON_SITES = ("_top_side", "_cook_region", "_top_region")
+PART_WORDS = ("top", "middle", "bottom", "back", "front", "left", "right")
+SIDE_DIRECTIONS = {"right_of": RIGHT, "left_of": -RIGHT, "front_of": np.array([1.0, 0.0, 0.0]),
+                   "behind": np.array([-1.0, 0.0, 0.0])}
+
+
+def resolve_place(scene, relation: str, phrase: str) -> Place:
+    name = candidates(scene, phrase)[0] if len(candidates(scene, phrase)) == 1 else _pick_one(scene, phrase)
+    if relation in SIDE_DIRECTIONS:
+        centre = scene.pos(name)
+        xy = centre[:2] + SIDE_DIRECTIONS[relation][:2] * BESIDE_OFFSET
+        return Place(xy, float(scene.box(name).lo[2]), inside=False, name=name)
+    if name in scene.fixtures:
+        return _fixture_place(scene, relation, phrase, name)
+    box = scene.box(name)
+    if relation == "in":
+        site = f"{name}_contain_region"
+        xy = scene.site_pos(site)[:2] if scene.has_site(site) else box.center[:2]
+        return Place(np.asarray(xy), float(box.lo[2]) + 0.01, inside=True, name=name)
+    return Place(scene.pos(name)[:2], float(box.hi[2]), inside=False, name=name)
+
+
+def _pick_one(scene, phrase: str) -> str:
+    from bridgelang.policies.scripted.grounding import ground_object
+
+    return ground_object(scene, phrase)
+
+
+def _fixture_place(scene, relation: str, phrase: str, fixture: str) -> Place:
+    sites = [r for r in scene.regions if r.startswith(fixture + "_") and scene.has_site(r)]
+    words = {singular(w) for w in phrase.split()}
+    site = None
+    if relation == "on":
+        site = next((s for suffix in ON_SITES for s in sites if s.endswith(suffix)), None)
+    else:
+        parts = [w for w in PART_WORDS if w in words]
+        inner = [s for s in sites if not s.endswith("_side")]
+        site = next((s for s in inner if all(p in s.split("_") for p in parts)), None)
+    if site is None:
+        raise ValueError(f"no region of {fixture} fits {relation!r} {phrase!r}; regions: {', '.join(sites)}")
+    pos = scene.site_pos(site)
+    return Place(pos[:2], float(pos[2]), inside=relation == "in", name=fixture, site=site, fixture=fixture)

@@ -1,0 +1,70 @@
+"""Play one episode under a protocol and return its record.
+
+An exception inside the episode (policy, planner or simulator) ends that episode with
+status ``error`` and its reason; it never ends the run.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridgelang.envs.protocol import SETTLE_ACTION, Protocol
+from bridgelang.results import EpisodeRecord
+
+
+@dataclass
+class Timer:
+    """Accumulates seconds spent in one part of the loop."""
+
+    total: float = 0.0
+
+    def __enter__(self):
+        self._t = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.total += time.perf_counter() - self._t
+
+
+def run_episode(env, policy, record: EpisodeRecord, protocol: Protocol) -> EpisodeRecord:
+    """Play ``record``'s (task, init state) with ``policy`` and fill in the outcome fields."""
+    record.started_at = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    start = time.perf_counter()
+    sim, pol = Timer(), Timer()
+    try:
+        _play(env, policy, record, protocol, sim, pol)
+    except Exception as exc:  # noqa: BLE001 - any failure is recorded, the run goes on
+        record.status = "error"
+        record.error = f"{type(exc).__name__}: {exc}\n{_short_traceback()}"
+    record.sim_s, record.policy_s = sim.total, pol.total
+    record.wall_s = time.perf_counter() - start
+    return record
+
+
+def _play(env, policy, record, protocol, sim: Timer, pol: Timer) -> None:
+    with sim:
+        env.reset(record.init_state)
+        for _ in range(protocol.settle_steps):  # objects start ~7 cm up; let them land
+            env.step(SETTLE_ACTION)
+    privileged = policy.info.privileged
+    with pol:
+        policy.reset(record.instruction, record.seed)
+    for t in range(record.max_steps):
+        obs = env.observation(record.instruction, privileged=privileged)
+        with pol:
+            action = np.asarray(policy.act(obs), dtype=np.float64)
+        with sim:
+            env.step(action)
+            done = env.success()
+        record.steps = t + 1
+        if done:
+            record.success, record.first_success_step = True, t + 1
+            return
+
+
+def _short_traceback(limit: int = 4) -> str:
+    return "".join(traceback.format_exc(limit=-limit)).strip()[-1500:]
