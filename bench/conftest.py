@@ -1,0 +1,114 @@
+"""The LIBERO benchmark as pytest cases: one per suite x task x init state x seed x mode.
+
+    pytest bench -k libero_goal                 # 10 tasks x 5 init states, mode none
+    pytest bench -k "libero_spatial-t00-i00"    # exactly one episode
+    pytest bench --suites libero_10 --episodes 50 -n 2
+
+Each case plays one episode and appends its record to reports/<run-id>/episodes.jsonl. A case
+passes when its episode ran and was recorded, success or not; it fails when the episode
+ended in an error (recorded with its reason), and errors when the harness itself broke.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from bridgelang.bench_config import DEFAULT_EPISODES, DEFAULT_SEED, BenchConfig
+from bridgelang.envs.suites import MAIN_SUITES, tasks
+from bridgelang.registry import UnknownNameError
+from bridgelang.results import new_run_id, read_records, versions
+
+RUN_ID_KEY = "bridgelang_run_id"
+
+
+def pytest_addoption(parser):
+    g = parser.getgroup("bridgelang", "bridgelang benchmark")
+    g.addoption("--policy", default="scripted", help="policy backend name (default: scripted)")
+    g.addoption("--planner", default="none", help="planner backend name (default: none)")
+    g.addoption("--modes", default="none", help="fusion modes, comma-separated, or 'all'")
+    g.addoption("--episodes", type=int, default=DEFAULT_EPISODES, help="init states 0..N-1 (default 5)")
+    g.addoption("--init-states", default="", help="explicit init states, e.g. 0,3,7 (overrides --episodes)")
+    g.addoption("--seeds", default=str(DEFAULT_SEED), help="seeds, e.g. 7,8,9 (default 7)")
+    g.addoption("--suites", default=",".join(MAIN_SUITES), help="suites, comma-separated")
+    g.addoption("--protocol", default="openvla", help="evaluation protocol: openvla or lerobot")
+    g.addoption("--run-id", default=None, help="run id (default: timestamp + random)")
+    g.addoption("--reports-dir", default="reports", help="where runs are written (default: reports)")
+
+
+def _bench_config(config) -> BenchConfig:
+    if not hasattr(config, "_bridgelang_bench"):
+        o = config.getoption
+        try:
+            config._bridgelang_bench = BenchConfig.from_options(
+                suites=o("--suites"), modes=o("--modes"), episodes=o("--episodes"),
+                init_states=o("--init-states"), seeds=o("--seeds"), policy=o("--policy"),
+                planner=o("--planner"), protocol=o("--protocol"),
+            )
+        except (UnknownNameError, ValueError) as exc:
+            raise pytest.UsageError(str(exc)) from None
+    return config._bridgelang_bench
+
+
+def _is_worker(config) -> bool:
+    return hasattr(config, "workerinput")
+
+
+def pytest_configure(config):
+    bench = _bench_config(config)
+    if _is_worker(config):
+        config._bridgelang_run_id = config.workerinput[RUN_ID_KEY]
+        return
+    config._bridgelang_run_id = config.getoption("--run-id") or new_run_id()
+    run_dir = Path(config.getoption("--reports-dir")) / config._bridgelang_run_id
+    run_dir.mkdir(parents=True, exist_ok=True)
+    meta = {"run_id": config._bridgelang_run_id, "config": bench.as_record(), "versions": versions(),
+            "args": config.invocation_params.args}
+    (run_dir / "run.json").write_text(json.dumps(meta, indent=2, default=str))
+
+
+def pytest_configure_node(node):  # xdist: every worker writes into the controller's run
+    node.workerinput[RUN_ID_KEY] = node.config._bridgelang_run_id
+
+
+def pytest_generate_tests(metafunc):
+    if "case" in metafunc.fixturenames:
+        cases = _bench_config(metafunc.config).cases(lambda s: len(tasks(s)))
+        metafunc.parametrize("case", cases, ids=[c.id for c in cases])
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        case = getattr(item, "callspec", None) and item.callspec.params.get("case")
+        if case is not None:  # keep a task's episodes on one worker, so its env is reused
+            item.add_marker(pytest.mark.xdist_group(case.task_key))
+
+
+@pytest.fixture(scope="session")
+def bench_session(pytestconfig):
+    from bridgelang.session import BenchSession
+
+    session = BenchSession(_bench_config(pytestconfig), pytestconfig._bridgelang_run_id,
+                           Path(pytestconfig.getoption("--reports-dir")))
+    yield session
+    session.close()
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    if _is_worker(config):
+        return
+    from bridgelang import summary
+
+    path = Path(config.getoption("--reports-dir")) / config._bridgelang_run_id / "episodes.jsonl"
+    if not path.exists():
+        return
+    records = read_records(path)
+    tr = terminalreporter
+    tr.section("bridgelang results")
+    tr.write_line(summary.labels(records))
+    tr.write_line(summary.suite_mode_table(records))
+    tr.write_line(summary.timing_line(records))
+    tr.write_line(f"records: {path} ({len(records)} episodes); versions: {json.dumps(records[0]['versions'])}")

@@ -1,0 +1,97 @@
+"""The benchmark's configuration: which cases to play, with what, under which protocol.
+
+It checks itself on construction so that an unknown suite, mode, policy or planner fails at
+collection with the list of valid names, before any simulator starts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from bridgelang.envs.protocol import get_protocol
+from bridgelang.envs.suites import MAIN_SUITES, N_INIT_STATES, check_suite
+from bridgelang.fuse import check_modes
+from bridgelang.planners import PLANNERS
+from bridgelang.policies import POLICIES
+
+DEFAULT_SEED = 7  # the OpenVLA protocol's seed
+DEFAULT_EPISODES = 5
+
+
+@dataclass(frozen=True)
+class Case:
+    suite: str
+    task_id: int
+    init_state: int
+    seed: int
+    mode: str
+
+    @property
+    def id(self) -> str:
+        return f"{self.suite}-t{self.task_id:02d}-i{self.init_state:02d}-s{self.seed}-{self.mode}"
+
+    @property
+    def task_key(self) -> str:
+        return f"{self.suite}-t{self.task_id:02d}"
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    suites: tuple[str, ...] = MAIN_SUITES
+    modes: tuple[str, ...] = ("none",)
+    init_states: tuple[int, ...] = tuple(range(DEFAULT_EPISODES))
+    seeds: tuple[int, ...] = (DEFAULT_SEED,)
+    policy: str = "scripted"
+    planner: str = "none"
+    protocol: str = "openvla"
+
+    def __post_init__(self):
+        for suite in self.suites:
+            check_suite(suite)
+        POLICIES.check(self.policy)
+        PLANNERS.check(self.planner)
+        get_protocol(self.protocol)
+        bad = [i for i in self.init_states if not 0 <= i < N_INIT_STATES]
+        if bad or not self.init_states:
+            raise ValueError(f"init states must be in 0..{N_INIT_STATES - 1}, got {list(self.init_states)}")
+        if not self.seeds:
+            raise ValueError("at least one seed is needed")
+
+    @classmethod
+    def from_options(cls, *, suites, modes, episodes, init_states, seeds, policy, planner, protocol):
+        if init_states:
+            states = tuple(_ints(init_states, "--init-states"))
+        else:
+            if episodes < 1 or episodes > N_INIT_STATES:
+                raise ValueError(f"--episodes must be 1..{N_INIT_STATES}, got {episodes}")
+            states = tuple(range(episodes))
+        return cls(
+            suites=tuple(s.strip() for s in suites.split(",") if s.strip()),
+            modes=check_modes(modes),
+            init_states=states,
+            seeds=tuple(_ints(seeds, "--seeds")),
+            policy=policy,
+            planner=planner,
+            protocol=protocol,
+        )
+
+    def cases(self, n_tasks) -> list[Case]:
+        """Every case, grouped by task so a worker's env is reused across a task's episodes."""
+        return [
+            Case(suite, task_id, init, seed, mode)
+            for suite in self.suites
+            for task_id in range(n_tasks(suite))
+            for init in self.init_states
+            for seed in self.seeds
+            for mode in self.modes
+        ]
+
+    def as_record(self) -> dict:
+        return asdict(self)
+
+
+def _ints(text: str, option: str) -> list[int]:
+    try:
+        return [int(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"{option} takes comma-separated integers, got {text!r}") from None

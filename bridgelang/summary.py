@@ -1,0 +1,45 @@
+"""The session's short result tables: successes / trials, rate and 95% Wilson interval."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+from tabulate import tabulate
+
+from bridgelang.stats import Rate
+
+
+def rates_by(records: list[dict], keys: tuple[str, ...]) -> dict[tuple, Rate]:
+    wins, trials = defaultdict(int), defaultdict(int)
+    for r in records:
+        k = tuple(r[key] for key in keys)
+        trials[k] += 1
+        wins[k] += bool(r["success"])
+    return {k: Rate(wins[k], trials[k]) for k in sorted(trials)}
+
+
+def suite_mode_table(records: list[dict]) -> str:
+    rows = []
+    errors = defaultdict(int)
+    for r in records:
+        errors[(r["suite"], r["mode"])] += r["status"] != "ok"
+    for (suite, mode), rate in rates_by(records, ("suite", "mode")).items():
+        lo, hi = rate.interval
+        rows.append([suite, mode, f"{rate.successes}/{rate.trials}", f"{100 * rate.value:.1f}%",
+                     f"[{100 * lo:.1f}, {100 * hi:.1f}]", errors[(suite, mode)]])
+    return tabulate(rows, headers=["suite", "mode", "successes/trials", "rate", "95% Wilson", "errors"])
+
+
+def labels(records: list[dict]) -> str:
+    """Who produced these numbers, so a reference policy is never read as a VLA."""
+    pairs = sorted({(r["policy"], r["policy_kind"], r["planner"], r["planner_kind"]) for r in records})
+    return "; ".join(f"policy {p} ({pk} policy, not a VLA)" if pk == "reference" else f"policy {p} ({pk})"
+                     for p, pk, _, _ in pairs) + "; " + "; ".join(f"planner {q} ({qk})" for _, _, q, qk in pairs)
+
+
+def timing_line(records: list[dict]) -> str:
+    n = max(len(records), 1)
+    wall = sum(r["wall_s"] for r in records)
+    return (f"{len(records)} episodes, {wall:.0f} s in episodes: policy {sum(r['policy_s'] for r in records) / n:.2f} s, "
+            f"simulator {sum(r['sim_s'] for r in records) / n:.2f} s, planner {sum(r['plan_s'] for r in records) / n:.2f} s"
+            " per episode")
