@@ -130,6 +130,9 @@ class SceneView:
     def eef_pos(self) -> np.ndarray:
         return self._env.sim.data.site_xpos[self._env.robots[0].eef_site_id].copy()
 
+    def robot_base_pos(self) -> np.ndarray:
+        return self._env.sim.data.get_body_xpos(self._env.robots[0].robot_model.root_body).copy()
+
     def eef_rotation(self) -> np.ndarray:
         return self._env.sim.data.site_xmat[self._env.robots[0].eef_site_id].reshape(3, 3).copy()
 

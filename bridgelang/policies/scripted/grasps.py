@@ -19,6 +19,8 @@ RIM_DEPTH = 0.018  # m: how far below the rim top the fingers pinch
 TOP_DEPTH = 0.03  # m: how far below a box's top the fingers pinch
 FLOOR_CLEARANCE = 0.004  # m: fingertips stay this far above the surface underneath
 FINGER_REACH = 0.055  # m: half the span the open hand needs around the grasp point
+HAND_HALF_SPAN = 0.05  # m: the open fingers' half extent along the closing direction
+HAND_HALF_WIDTH = 0.012  # m: the fingers' half width across it
 
 
 @dataclass(frozen=True)
@@ -36,9 +38,10 @@ def is_rim_object(category: str) -> bool:
     return any(k in category for k in RIM_KINDS)
 
 
-def plan_grasp(scene, name: str) -> Grasp:
+def plan_grasp(scene, name: str, attempt: int = 0) -> Grasp:
+    """The grasp to try; a retry (``attempt`` > 0) moves on to the next-best rim side."""
     if is_rim_object(scene.category(name)):
-        return rim_grasp(scene, name)
+        return rim_grasp(scene, name, attempt)
     return top_grasp(scene, name)
 
 
@@ -90,17 +93,38 @@ def clearance(obstacles, point: np.ndarray, z_low: float) -> float:
     return best
 
 
-def rim_grasp(scene, name: str) -> Grasp:
+def hand_blocked(obstacles, point: np.ndarray, closing: np.ndarray, z_tip: float) -> float:
+    """How much of the descending hand's footprint overlaps anything above its fingertips (m^2)."""
+    across = np.array([-closing[1], closing[0]])
+    corners = [point[:2] + a * closing[:2] * HAND_HALF_SPAN + b * across * HAND_HALF_WIDTH
+               for a in (-1, 1) for b in (-1, 1)]
+    lo, hi = np.min(corners, axis=0), np.max(corners, axis=0)
+    overlap = 0.0
+    for _, box in obstacles:
+        if box.hi[2] <= z_tip:
+            continue
+        w = min(hi[0], box.hi[0]) - max(lo[0], box.lo[0])
+        h = min(hi[1], box.hi[1]) - max(lo[1], box.lo[1])
+        if w > 0 and h > 0:
+            overlap += w * h
+    return overlap
+
+
+def rim_grasp(scene, name: str, attempt: int = 0) -> Grasp:
     obstacles = scene.obstacle_boxes(exclude=(name,))
     options = []
     for point, radial in rim_points(scene, name):
         z = point[2] - RIM_DEPTH
-        fingers = [point + radial * 0.02, point - radial * 0.02]
-        free = min(clearance(obstacles, f, z - FINGERTIP_BELOW_EEF) for f in fingers)
+        blocked = hand_blocked(obstacles, point, radial, z - FINGERTIP_BELOW_EEF)
         side_room = clearance(obstacles, point + radial * FINGER_REACH, z)
-        # prefer free fingers, then room behind the outer finger, then the rim's high side
-        options.append((min(free, 0.04) + 0.5 * min(side_room, 0.06) + 0.5 * point[2], point, radial))
-    _, point, radial = max(options, key=lambda o: o[0])
+        reach = float(np.linalg.norm(point[:2] - scene.robot_base_pos()[:2]))
+        # never descend onto something; then prefer room behind the outer finger, the rim's
+        # high side (a tilted bowl is pinched where it is highest) and the side nearer the
+        # robot, where the arm tracks its goal best
+        score = -1000.0 * blocked + 0.5 * min(side_room, 0.06) + 0.5 * point[2] - 0.05 * reach
+        options.append((score, point, radial))
+    options.sort(key=lambda o: o[0], reverse=True)
+    _, point, radial = options[attempt % len(options)]
     pos = point.copy()
     pos[2] -= RIM_DEPTH
     return Grasp(pos, yaw_closing_along(radial), "rim")

@@ -30,6 +30,9 @@ EXTRA_NAMES = {
 }
 
 
+PART_WORDS = ("top", "middle", "bottom", "back", "front", "left", "right", "center")
+
+
 class GroundingError(ValueError):
     """A phrase that names nothing in the scene; the message lists what is there."""
 
@@ -103,8 +106,10 @@ def select_by_qualifier(scene, names: list[str], qualifier: tuple[str, str]) -> 
         ref = reference_point(scene, ref_phrase)
 
     def cost(name: str) -> float:
+        if relation == "in":  # in a drawer: the drawer's region, in 3-D (the cabinet top is not in it)
+            return float(np.linalg.norm(scene.pos(name) - ref))
         d = float(np.linalg.norm(scene.pos(name)[:2] - ref[:2]))
-        if relation in ("on",):  # on X: also above X's top
+        if relation == "on":  # on X: also above X's top
             return d - 0.5 * float(scene.box(name).lo[2])
         return d
 
@@ -114,7 +119,8 @@ def select_by_qualifier(scene, names: list[str], qualifier: tuple[str, str]) -> 
 def reference_point(scene, phrase: str) -> np.ndarray:
     """A point for a phrase: an object or fixture, or a region site ("table center")."""
     site = region_site(scene, phrase)
-    if site is not None and not _names_body(scene, phrase):
+    parts = set(_words(phrase).split()) & set(PART_WORDS)
+    if site is not None and (parts or not _names_body(scene, phrase)):
         return scene.site_pos(site)
     name = ground_object(scene, phrase)
     return scene.box(name).center
@@ -134,9 +140,12 @@ def region_site(scene, phrase: str, owner: str | None = None) -> str | None:
     if not words:
         return None
     best = None
+    drawer = "drawer" in _words(phrase).split()
     for region in scene.regions:
         tokens = set(region.split("_"))
         if owner and not region.startswith(owner + "_"):
+            continue
+        if drawer and region.endswith("_side"):  # "top drawer" is inside, "top side" the lid
             continue
         if all(w in tokens for w in words) and scene.has_site(region):
             if best is None or len(region) < len(best):

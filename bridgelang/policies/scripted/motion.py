@@ -7,7 +7,11 @@ whether it reached its goal, so skills can be written as straight-line code with
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
+
+log = logging.getLogger("bridgelang.scripted")
 
 OPEN, CLOSE = -1.0, 1.0
 POS_SCALE = 0.05  # m per unit action
@@ -74,13 +78,20 @@ def rot_error(scene, rot: np.ndarray) -> float:
     return float(np.linalg.norm(axis_angle(rot @ scene.eef_rotation().T)))
 
 
-def move(scene, pos, rot, grip, *, tol=0.01, rot_tol=0.08, speed=1.0, max_steps=60):
-    """Servo to ``pos``/``rot``; return True once within tolerance, False after ``max_steps``."""
+def move(scene, pos, rot, grip, *, tol=0.01, rot_tol=0.08, speed=1.0, gain=1.0, max_steps=60):
+    """Servo to ``pos``/``rot``; return True once within tolerance, False after ``max_steps``.
+
+    Waypoints in free space use a loose ``tol`` and a higher ``gain``: the controller lags its
+    goal, and every step spent converging on a waypoint is a step the episode cannot use.
+    """
     pos = np.asarray(pos, dtype=float)
-    for _ in range(max_steps):
+    for n in range(max_steps):
         if np.linalg.norm(pos - scene.eef_pos()) < tol and rot_error(scene, rot) < rot_tol:
+            log.debug("  move to %s: %d steps", np.round(pos, 3), n)
             return True
-        yield action(scene, pos, rot, grip, speed)
+        yield action(scene, pos, rot, grip, speed, gain)
+    log.debug("  move to %s: gave up after %d steps at %s (rot err %.2f)", np.round(pos, 3), max_steps,
+              np.round(scene.eef_pos(), 3), rot_error(scene, rot))
     return False
 
 

@@ -34,10 +34,12 @@ class ScriptedPolicy:
         self._program = None
         self.followed = None  # "plan" or "task": which part of the instruction was executed
         self.skills: list[Skill] = []
+        self.unsupported: list[str] = []
 
     def reset(self, instruction: str, seed: int) -> None:
         self.instruction = instruction
         self._program = None
+        self.unsupported = []
 
     def act(self, obs) -> np.ndarray:
         if obs.scene is None:
@@ -89,8 +91,8 @@ class ScriptedPolicy:
                 target = resolve_place(scene, skill.relation, target_phrase or "")
                 memory["target"], memory["last"] = target_phrase, name
                 yield from sk.place(scene, hand, target.xy, target.surface_z, inside=target.inside)
-        else:
-            raise LanguageError(f"the scripted policy has no {skill.verb!r} skill yet")
+        else:  # a skill this policy cannot do fails the episode; it is not a harness error
+            self.unsupported.append(skill.verb)
 
 
 def _object(scene, phrase, qualifier, memory) -> str:

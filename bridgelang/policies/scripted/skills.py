@@ -6,6 +6,7 @@ own check says it worked. ``Hand`` carries what one skill leaves for the next (w
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,9 +18,12 @@ APPROACH_HEIGHT = 0.10  # m above the grasp point before descending
 LIFT_HEIGHT = 0.12  # m lifted after a grasp
 CARRY_MARGIN = 0.06  # m: a carried object's bottom clears every obstacle on the way by this
 RELEASE_GAP = 0.015  # m: an object is let go this far above the surface under it
-MIN_HELD_GAP = 0.004  # rad-ish finger gap: below this the fingers closed on nothing
+MIN_HELD_GAP = 0.0022  # finger gap: fully closed on nothing reads ~0.0014; a bowl wall ~0.0035
 MIN_LIFT = 0.02  # m an object must rise for a grasp to count
 GRASP_TRIES = 3
+CLOSE_STEPS = 10  # the fingers need about this many steps to close on an object
+OPEN_STEPS = 6
+log = logging.getLogger("bridgelang.scripted")
 
 
 @dataclass
@@ -33,30 +37,33 @@ def rot_for(yaw: float) -> np.ndarray:
 
 
 def pick(scene, hand: Hand, name: str):
-    for _attempt in range(GRASP_TRIES):
-        grasp = plan_grasp(scene, name)
+    for attempt in range(GRASP_TRIES):
+        grasp = plan_grasp(scene, name, attempt)
         yaw = m.nearest_grasp_yaw(grasp.yaw, scene.eef_rotation())
         rot = rot_for(yaw)
         start_z = scene.pos(name)[2]
         above = grasp.pos + np.array([0.0, 0.0, APPROACH_HEIGHT])
-        above[2] = max(above[2], scene.eef_pos()[2] if _attempt == 0 else above[2])
-        yield from m.move(scene, _over(scene, above), rot, m.OPEN, tol=0.03, max_steps=60)
-        yield from m.move(scene, above, rot, m.OPEN, tol=0.012, max_steps=60)
-        yield from m.move(scene, grasp.pos, rot, m.OPEN, tol=0.006, speed=0.5, max_steps=60)
-        yield from m.hold(scene, rot, m.CLOSE, 12)
+        if scene.eef_pos()[2] < above[2] - 0.03:  # rise before travelling sideways
+            yield from m.move(scene, _over(scene, scene.eef_pos(), above[2]), rot, m.OPEN, tol=0.03, gain=1.5, max_steps=20)
+        yield from m.move(scene, above, rot, m.OPEN, tol=0.015, gain=1.5, max_steps=50)
+        reached = yield from m.move(scene, grasp.pos, rot, m.OPEN, tol=0.008, speed=0.6, max_steps=25)
+        log.debug("descend to %s reached=%s eef %s", np.round(grasp.pos, 3), reached, np.round(scene.eef_pos(), 3))
+        yield from m.hold(scene, rot, m.CLOSE, CLOSE_STEPS)
         lift = scene.eef_pos() + np.array([0.0, 0.0, LIFT_HEIGHT])
-        yield from m.move(scene, lift, rot, m.CLOSE, tol=0.02, speed=0.6, max_steps=40)
-        if holding(scene, name, start_z):
+        yield from m.move(scene, lift, rot, m.CLOSE, tol=0.03, speed=0.7, gain=1.5, max_steps=25)
+        ok = holding(scene, name, start_z)
+        log.debug("pick %s try %d: %s grasp at %s yaw %.2f -> gap %.4f lifted %.3f touch %s", name, attempt,
+                  grasp.kind, np.round(grasp.pos, 3), yaw, scene.gripper_gap(), scene.pos(name)[2] - start_z,
+                  scene.gripper_touches(name))
+        if ok:
             hand.held, hand.yaw = name, yaw
             return True
-        yield from m.hold(scene, rot, m.OPEN, 8)
+        yield from m.hold(scene, rot, m.OPEN, OPEN_STEPS)
     return False
 
 
-def _over(scene, target: np.ndarray) -> np.ndarray:
-    """A waypoint above ``target`` at the current height: travel high, then descend."""
-    here = scene.eef_pos()
-    return np.array([target[0], target[1], max(here[2], target[2])])
+def _over(scene, xy, z: float) -> np.ndarray:
+    return np.array([xy[0], xy[1], z])
 
 
 def holding(scene, name: str, start_z: float) -> bool:
@@ -92,15 +99,17 @@ def place(scene, hand: Hand, target_xy, surface_z: float, *, inside: bool = Fals
     rot = rot_for(hand.yaw)
     offset = scene.pos(name)[:2] - scene.eef_pos()[:2]  # where the object hangs from the hand
     goal_xy = np.asarray(target_xy[:2]) - offset
-    z = carry_height(scene, name, scene.eef_pos(), goal_xy)
     here = scene.eef_pos()
-    yield from m.move(scene, [here[0], here[1], max(z, here[2])], rot, m.CLOSE, tol=0.02, max_steps=40)
-    yield from m.move(scene, [goal_xy[0], goal_xy[1], max(z, here[2])], rot, m.CLOSE, tol=0.015, max_steps=80)
+    z = max(carry_height(scene, name, here, goal_xy), here[2])
+    if z > here[2] + 0.03:
+        yield from m.move(scene, _over(scene, here, z), rot, m.CLOSE, tol=0.03, gain=1.5, max_steps=30)
+    yield from m.move(scene, _over(scene, goal_xy, z), rot, m.CLOSE, tol=0.015, gain=1.5, max_steps=60)
     below = scene.eef_pos()[2] - scene.box(name).lo[2]
     release_z = surface_z + release_gap + below
-    yield from m.move(scene, [goal_xy[0], goal_xy[1], release_z], rot, m.CLOSE, tol=0.008, speed=0.4, max_steps=60)
-    yield from m.hold(scene, rot, m.OPEN, 10)
+    yield from m.move(scene, _over(scene, goal_xy, release_z), rot, m.CLOSE, tol=0.01, speed=0.5, max_steps=40)
+    log.debug("place %s at %s surface %.3f: object now %s", name, np.round(target_xy, 3), surface_z,
+              np.round(scene.pos(name), 3))
+    yield from m.hold(scene, rot, m.OPEN, OPEN_STEPS)
     hand.held = None
-    up = scene.eef_pos() + np.array([0.0, 0.0, 0.10])
-    yield from m.move(scene, up, rot, m.OPEN, tol=0.02, max_steps=30)
+    yield from m.move(scene, scene.eef_pos() + np.array([0.0, 0.0, 0.06]), rot, m.OPEN, tol=0.03, max_steps=10)
     return True

@@ -4,17 +4,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from bridgelang.policies.scripted.grounding import BESIDE_OFFSET, RIGHT, Place, candidates, singular
+from bridgelang.policies.scripted.grounding import (
+    BESIDE_OFFSET,
+    PART_WORDS,
+    RIGHT,
+    Place,
+    ground_object,
+    singular,
+)
 
 # Sites on a fixture that "on the <fixture>" means, best first.
 ON_SITES = ("_top_side", "_cook_region", "_top_region")
-PART_WORDS = ("top", "middle", "bottom", "back", "front", "left", "right")
 SIDE_DIRECTIONS = {"right_of": RIGHT, "left_of": -RIGHT, "front_of": np.array([1.0, 0.0, 0.0]),
                    "behind": np.array([-1.0, 0.0, 0.0])}
 
 
 def resolve_place(scene, relation: str, phrase: str) -> Place:
-    name = candidates(scene, phrase)[0] if len(candidates(scene, phrase)) == 1 else _pick_one(scene, phrase)
+    name = ground_object(scene, phrase)
     if relation in SIDE_DIRECTIONS:
         centre = scene.pos(name)
         xy = centre[:2] + SIDE_DIRECTIONS[relation][:2] * BESIDE_OFFSET
@@ -27,12 +33,6 @@ def resolve_place(scene, relation: str, phrase: str) -> Place:
         xy = scene.site_pos(site)[:2] if scene.has_site(site) else box.center[:2]
         return Place(np.asarray(xy), float(box.lo[2]) + 0.01, inside=True, name=name)
     return Place(scene.pos(name)[:2], float(box.hi[2]), inside=False, name=name)
-
-
-def _pick_one(scene, phrase: str) -> str:
-    from bridgelang.policies.scripted.grounding import ground_object
-
-    return ground_object(scene, phrase)
 
 
 def _fixture_place(scene, relation: str, phrase: str, fixture: str) -> Place:
