@@ -126,6 +126,18 @@ class SceneView:
     def has_joint(self, joint: str) -> bool:
         return joint in self._env.sim.model.joint_names
 
+    def joint_part_boxes(self, joint: str) -> list[Box]:
+        """World boxes of the solid geoms on the body a joint moves (a drawer, a knob)."""
+        import mujoco
+
+        m = self._model
+        jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, joint)
+        if jid < 0:
+            raise KeyError(f"no joint named {joint!r}")
+        body = m.jnt_bodyid[jid]
+        solid = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        return [self.geoms_box([g]) for g in np.flatnonzero((m.geom_bodyid == body) & solid)]
+
     # -- robot -------------------------------------------------------------------------------
     def eef_pos(self) -> np.ndarray:
         return self._env.sim.data.site_xpos[self._env.robots[0].eef_site_id].copy()

@@ -74,6 +74,10 @@ def action(scene, pos, rot: np.ndarray, grip: float, speed: float = 1.0, gain: f
     return np.concatenate([d_pos, d_rot, [grip]])
 
 
+def eef_now(scene) -> np.ndarray:
+    return scene.eef_rotation()
+
+
 def rot_error(scene, rot: np.ndarray) -> float:
     return float(np.linalg.norm(axis_angle(rot @ scene.eef_rotation().T)))
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from bridgelang.policies import PolicyInfo
+from bridgelang.policies.scripted import articulated as art
 from bridgelang.policies.scripted import motion as m
 from bridgelang.policies.scripted import skills as sk
 from bridgelang.policies.scripted.grounding import GroundingError, candidates, ground_object
@@ -68,7 +69,7 @@ class ScriptedPolicy:
     # -- run ---------------------------------------------------------------------------------
     def _run(self, scene):
         self.skills = self.choose_skills(scene)
-        hand, memory = sk.Hand(), {"last": None}
+        hand, memory = sk.Hand(), {"last": None, "target": None}
         for skill in self.skills:
             if skill.verb in self.disabled_skills:
                 continue
@@ -91,8 +92,29 @@ class ScriptedPolicy:
                 target = resolve_place(scene, skill.relation, target_phrase or "")
                 memory["target"], memory["last"] = target_phrase, name
                 yield from sk.place(scene, hand, target.xy, target.surface_z, inside=target.inside)
+        elif skill.verb in ("open", "close"):
+            phrase = memory.get("target") if skill.obj in (None, "it") else skill.obj
+            fixture, level = _drawer(scene, phrase or "")
+            memory["target"] = phrase
+            if level is None:  # a microwave door: no skill for it yet
+                self.unsupported.append(f"{skill.verb} {phrase}")
+                return
+            skill_fn = art.open_drawer if skill.verb == "open" else art.close_drawer
+            yield from skill_fn(scene, fixture, level)
+        elif skill.verb in ("turn_on", "turn_off"):
+            fixture = ground_object(scene, skill.obj or "stove")
+            memory["target"] = skill.obj
+            yield from art.turn_knob(scene, fixture, on=skill.verb == "turn_on")
         else:  # a skill this policy cannot do fails the episode; it is not a harness error
             self.unsupported.append(skill.verb)
+
+
+def _drawer(scene, phrase: str) -> tuple[str, str | None]:
+    fixture = ground_object(scene, phrase)
+    level = next((w for w in ("top", "middle", "bottom") if w in phrase.split()), None)
+    if level is None and any(scene.has_joint(f"{fixture}_{lv}_level") for lv in ("top", "middle", "bottom")):
+        raise GroundingError(f"{phrase!r}: which drawer? expected top, middle or bottom")
+    return fixture, level
 
 
 def _object(scene, phrase, qualifier, memory) -> str:
