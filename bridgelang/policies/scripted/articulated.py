@@ -16,8 +16,9 @@ from bridgelang.policies.scripted import motion as m
 
 log = logging.getLogger("bridgelang.scripted")
 
-# Hand horizontal, pointing world -y, fingers closing along world z.
-FACING_MINUS_Y = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+# Hand horizontal, pointing world -y, fingers closing along world z: the start pose pitched
+# a quarter turn about world x (the smallest turn there, so the wrist comes back easily).
+FACING_MINUS_Y = m.rot_x(-np.pi / 2) @ m.DOWN
 DRAWER_OPEN_Q = -0.145  # LIBERO's Open is q < -0.14
 DRAWER_PULL = 0.19  # m pulled: a little past the travel, the hand slips along the handle
 KNOB_ON_Q = 0.6  # TurnOn is q >= 0.5
@@ -47,10 +48,16 @@ def open_drawer(scene, fixture: str, level: str):
         yield from m.move(scene, [h[0], h[1] + 0.12, h[2]], rot, m.OPEN, tol=0.015, gain=1.5, max_steps=40)
         yield from m.move(scene, [h[0], h[1] + 0.005, h[2]], rot, m.OPEN, tol=0.008, speed=0.5, max_steps=30)
         yield from m.hold(scene, rot, m.CLOSE, 10)
-        yield from m.move(scene, [h[0], h[1] + DRAWER_PULL, h[2]], rot, m.CLOSE, tol=0.01, speed=0.35, max_steps=50)
+        pull = [h[0], h[1] + DRAWER_PULL, h[2]]
+        for _ in range(50):  # pull until the drawer reads open, not until the hand arrives
+            if scene.joint(joint) < DRAWER_OPEN_Q - 0.01:
+                break
+            yield m.action(scene, pull, rot, m.CLOSE, speed=0.35)
         yield from m.hold(scene, rot, m.OPEN, 6)
         out = scene.eef_pos()
-        yield from m.move(scene, [out[0], out[1] + 0.05, out[2] + 0.10], rot, m.OPEN, tol=0.03, max_steps=15)
+        yield from m.move(scene, [out[0], out[1] + 0.06, out[2]], rot, m.OPEN, tol=0.03, max_steps=10)
+        # turn the hand back down in free space, above the drawer, before anything else
+        yield from m.move(scene, [out[0], out[1] + 0.06, out[2] + 0.12], m.down(0.0), m.OPEN, tol=0.03, rot_tol=0.15, max_steps=25)
         log.debug("open %s: q %.3f", joint, scene.joint(joint))
     return scene.joint(joint) < DRAWER_OPEN_Q
 

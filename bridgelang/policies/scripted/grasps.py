@@ -20,7 +20,7 @@ TOP_DEPTH = 0.03  # m: how far below a box's top the fingers pinch
 FLOOR_CLEARANCE = 0.004  # m: fingertips stay this far above the surface underneath
 FINGER_REACH = 0.055  # m: half the span the open hand needs around the grasp point
 HAND_HALF_SPAN = 0.05  # m: the open fingers' half extent along the closing direction
-HAND_HALF_WIDTH = 0.012  # m: the fingers' half width across it
+HAND_HALF_WIDTH = 0.035  # m: the hand's half width across it (the palm is wider than the fingers)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,28 @@
+# Two commands on a fresh machine (Python 3.11, pip, Debian):
+#   make bench   set up .venv, then play `pytest bench -k libero_goal` on the embedded default
+#   make test    set up .venv, then run the unit, property and small simulator tests
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: setup bench test bench-all clean
+
+setup: $(STAMP)
+
+# Idempotent: reinstalls only when the pinned requirements or the project change.
+$(STAMP): requirements.lock pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -r requirements.lock
+	$(BIN)/pip install --quiet --no-deps -e .
+	touch $(STAMP)
+
+bench: setup
+	MUJOCO_GL=egl $(BIN)/pytest bench -k libero_goal -n 2
+
+test: setup
+	MUJOCO_GL=egl $(BIN)/pytest tests
+
+clean:
+	rm -rf $(VENV)

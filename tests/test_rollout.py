@@ -1,0 +1,29 @@
+"""The episode loop against stand-in env and policy (no simulator)."""
+
+from bridgelang.envs.protocol import get_protocol
+from bridgelang.rollout import run_episode
+from tests.fakes import FakeEnv, FakePolicy
+from tests.test_stats_results import record
+
+
+def test_success_stops_the_episode_and_is_recorded():
+    env, policy = FakeEnv(succeed_at=15), FakePolicy()
+    rec = run_episode(env, policy, record(instruction="do it", max_steps=100), get_protocol("openvla"))
+    assert rec.success and rec.status == "ok"
+    assert rec.steps == 5 and rec.first_success_step == 5  # 10 settle steps come first
+    assert env.resets == [0] and policy.instructions == [("do it", 7)]
+    assert all(list(a) == [0, 0, 0, 0, 0, 0, -1] for a in env.actions[:10])
+
+
+def test_failure_runs_to_max_steps():
+    env = FakeEnv()
+    rec = run_episode(env, FakePolicy(), record(max_steps=30), get_protocol("openvla"))
+    assert not rec.success and rec.steps == 30 and rec.status == "ok" and len(env.actions) == 40
+
+
+def test_an_exception_ends_the_episode_as_an_error_with_its_reason():
+    env = FakeEnv(fail_at=20)
+    rec = run_episode(env, FakePolicy(), record(max_steps=30), get_protocol("openvla"))
+    assert rec.status == "error" and not rec.success
+    assert rec.error.startswith("RuntimeError: simulator exploded (stand-in)")
+    assert rec.wall_s >= rec.sim_s >= 0

@@ -1,0 +1,88 @@
+"""Real LIBERO episodes in MuJoCo (marker ``sim``): a few run in CI."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.sim
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def goal_env():
+    from bridgelang.envs.libero_env import LiberoEnv
+    from bridgelang.envs.suites import get_task
+
+    env = LiberoEnv(get_task("libero_goal", 7), cameras=False)
+    yield env
+    env.close()
+
+
+def test_catalog_has_the_four_suites_with_50_init_states():
+    from bridgelang.envs.suites import MAIN_SUITES, init_states, tasks
+
+    for suite in MAIN_SUITES:
+        assert len(tasks(suite)) == 10
+        assert init_states(suite, 0).shape[0] == 50
+    assert tasks("libero_spatial")[0].language.startswith("pick up the black bowl between the plate and the ramekin")
+
+
+def test_scene_view_reads_state_but_not_the_goal(goal_env):
+    goal_env.reset(0)
+    scene = goal_env.scene
+    assert "flat_stove_1" in scene.fixtures and scene.category("akita_black_bowl_1") == "akita_black_bowl"
+    assert scene.box("plate_1").size[0] > 0.1 and 0.0 < scene.gripper_gap() < 0.1
+    assert not any("goal" in name for name in dir(scene))
+
+
+def test_scripted_policy_turns_on_the_stove_in_a_real_episode(goal_env):
+    from bridgelang.envs.protocol import get_protocol
+    from bridgelang.policies.scripted.policy import ScriptedPolicy
+    from bridgelang.rollout import run_episode
+    from tests.test_stats_results import record
+
+    rec = run_episode(goal_env, ScriptedPolicy(), record(task_id=7, instruction="turn on the stove", max_steps=300),
+                      get_protocol("openvla"))
+    assert rec.status == "ok", rec.error
+    assert rec.success and 0 < rec.first_success_step <= 300
+    assert rec.sim_s > 0 and rec.policy_s > 0
+
+
+def test_a_reused_env_replays_the_same_actions_exactly(goal_env):
+    """Env reuse across a task's episodes must not leak state: same actions, same trajectory."""
+    import numpy as np
+
+    def trajectory():
+        goal_env.reset(3)
+        out = []
+        for k in range(25):
+            goal_env.step([0.4, -0.2, 0.1, 0, 0, 0.2, 1] if k >= 10 else [0, 0, 0, 0, 0, 0, -1])
+            out.append(goal_env.scene.eef_pos())
+        return np.array(out)
+
+    first, second = trajectory(), trajectory()
+    assert np.array_equal(first, second)
+    assert np.abs(first[-1] - first[9]).max() > 0.05  # it really moved
+
+
+def test_bench_selects_exactly_one_episode_by_id(tmp_path):
+    cmd = [sys.executable, "-m", "pytest", "bench", "-q", "-k", "libero_spatial-t00-i00",
+           "--reports-dir", str(tmp_path), "--run-id", "one", "-p", "no:cacheprovider"]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    rows = [json.loads(line) for line in (tmp_path / "one" / "episodes.jsonl").read_text().splitlines()]
+    assert len(rows) == 1 and rows[0]["suite"] == "libero_spatial" and rows[0]["task_id"] == 0
+    assert rows[0]["instruction"] == rows[0]["task"] and rows[0]["policy_kind"] == "reference"
+    assert rows[0]["versions"]["mujoco"] == "3.3.2"
+    assert "bridgelang results" in out.stdout and "1/1" in out.stdout or "0/1" in out.stdout
+    meta = json.loads((tmp_path / "one" / "run.json").read_text())
+    assert meta["config"]["policy"] == "scripted"
+
+
+def test_unknown_option_values_fail_at_collection():
+    cmd = [sys.executable, "-m", "pytest", "bench", "--collect-only", "-q", "--suites", "libero_1O"]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode != 0 and "unknown suite 'libero_1O'; did you mean 'libero_10'?" in out.stderr

@@ -1,0 +1,55 @@
+import json
+
+import pytest
+
+from bridgelang.results import EpisodeRecord, append_jsonl, read_records, versions
+from bridgelang.stats import Rate, wilson
+from bridgelang.summary import labels, rates_by, suite_mode_table
+
+
+def test_wilson_matches_known_values():
+    lo, hi = wilson(8, 10)
+    assert lo == pytest.approx(0.4902, abs=1e-4) and hi == pytest.approx(0.9433, abs=1e-4)
+    assert wilson(0, 10)[0] == 0.0 and wilson(0, 10)[1] == pytest.approx(0.2775, abs=1e-4)
+    assert wilson(10, 10)[1] == pytest.approx(1.0) and wilson(0, 0) == (0.0, 1.0)
+    with pytest.raises(ValueError, match="11/10"):
+        wilson(11, 10)
+
+
+def test_rate_prints_trials_and_interval():
+    assert str(Rate(8, 10)) == "8/10 = 80.0% [49.0, 94.3]"
+
+
+def record(**kw):
+    base = dict(run_id="r", suite="libero_goal", task_id=0, task="t", init_state=0, seed=7, mode="none",
+                policy="scripted", policy_kind="reference", planner="none", planner_kind="none",
+                instruction="t", protocol="openvla", max_steps=300)
+    base.update(kw)
+    return EpisodeRecord(**base)
+
+
+def test_records_carry_the_schema_and_versions(tmp_path):
+    path = tmp_path / "run" / "episodes.jsonl"
+    append_jsonl(path, record(success=True, steps=12).to_json())
+    append_jsonl(path, record(init_state=1).to_json())
+    rows = read_records(path)
+    need = {"run_id", "suite", "task_id", "task", "init_state", "seed", "mode", "policy", "planner", "instruction",
+            "success", "steps", "status", "error", "plan_s", "policy_s", "sim_s", "wall_s", "versions", "started_at"}
+    assert need <= set(rows[0]) and rows[0]["success"] is True and rows[1]["init_state"] == 1
+    assert {"bridgelang", "mujoco", "robosuite", "libero", "python"} <= set(versions())
+
+
+def test_a_torn_line_is_named(tmp_path):
+    path = tmp_path / "episodes.jsonl"
+    path.write_text(json.dumps({"a": 1}) + "\n{not json\n")
+    with pytest.raises(ValueError, match=r"episodes.jsonl:2: not a JSON record"):
+        read_records(path)
+
+
+def test_summary_table_counts_and_labels_reference_policies():
+    rows = [json.loads(record(success=s, init_state=i).to_json()) for i, s in enumerate([True, True, False])]
+    rows.append(json.loads(record(status="error", error="boom", init_state=3).to_json()))
+    assert rates_by(rows, ("suite", "mode"))[("libero_goal", "none")] == Rate(2, 4)
+    table = suite_mode_table(rows)
+    assert "2/4" in table and "50.0%" in table and "[15.0, 85.0]" in table
+    assert "reference policy, not a VLA" in labels(rows)
