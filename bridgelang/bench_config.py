@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass
 
 from bridgelang.envs.protocol import get_protocol
 from bridgelang.envs.suites import MAIN_SUITES, N_INIT_STATES, check_suite
-from bridgelang.fuse import check_modes
+from bridgelang.fuse import PLAN_MODES, check_modes
 from bridgelang.planners import PLANNERS
 from bridgelang.policies import POLICIES
 
@@ -51,6 +51,12 @@ class BenchConfig:
         POLICIES.check(self.policy)
         PLANNERS.check(self.planner)
         get_protocol(self.protocol)
+        planless = [m for m in self.modes if m in PLAN_MODES]
+        if self.planner == "none" and planless:
+            raise ValueError(
+                f"fusion modes {', '.join(planless)} need a plan, and --planner none makes none; "
+                f"use --modes none or a planner (available: {', '.join(PLANNERS.names())})"
+            )
         bad = [i for i in self.init_states if not 0 <= i < N_INIT_STATES]
         if bad or not self.init_states:
             raise ValueError(f"init states must be in 0..{N_INIT_STATES - 1}, got {list(self.init_states)}")

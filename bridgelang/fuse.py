@@ -1,10 +1,31 @@
-"""Fusion: what instruction the policy receives for a task and a plan, by mode name."""
+"""Fusion: the instruction a policy receives for a task and a plan, by mode name.
+
+| mode            | what the policy receives                                               |
+|-----------------|------------------------------------------------------------------------|
+| `none`          | the task alone                                                         |
+| `cleaned`       | `<task>? <cleaned subgoals>.` (the paper's template and default)       |
+| `raw`           | `<task>? <numbered subgoal text>.`, uncleaned                          |
+| `full`          | `<task>? <the whole three-part tagged text>.`                          |
+| `random`        | `<task>? <random letters, as long as the cleaned subgoals>.`           |
+| `common_action` | `<task>? <common action words, as long as the cleaned subgoals>.`      |
+
+Controls are seeded from (task, init state, seed), so every run of a case gets the same text.
+"""
 
 from __future__ import annotations
 
+import hashlib
+import random
+import string
+
+from bridgelang.clean import CleanConfig, clean_plan
+from bridgelang.plan import Plan, render
 from bridgelang.registry import check_name
 
-MODES = ("none",)
+MODES = ("none", "cleaned", "raw", "full", "random", "common_action")
+PLAN_MODES = MODES[1:]
+COMMON_ACTIONS = ("take", "place", "put", "move", "pick", "push", "lift", "open", "close", "turn", "grasp", "drop")
+_END = ".?!;,: "
 
 
 def check_modes(spec: str) -> tuple[str, ...]:
@@ -12,9 +33,60 @@ def check_modes(spec: str) -> tuple[str, ...]:
     names = list(MODES) if spec.strip() == "all" else [m.strip() for m in spec.split(",") if m.strip()]
     if not names:
         raise ValueError(f"no fusion mode given in {spec!r}; available: {', '.join(MODES)}")
-    return tuple(check_name("fusion mode", m, list(MODES)) for m in names)
+    return tuple(dict.fromkeys(check_name("fusion mode", m, list(MODES)) for m in names))
 
 
-def fuse(task: str, mode: str, plan=None) -> str:
+def template(task: str, text: str) -> str:
+    """``<task>? <text>.`` without doubling the task's or the text's own end punctuation."""
+    if not text.strip(_END):
+        raise ValueError(f"nothing to append to {task!r}: the plan's subgoal text is empty")
+    return f"{task.rstrip(_END)}? {text.strip().rstrip(_END)}."
+
+
+def control_rng(task: str, init_state: int, seed: int, mode: str) -> random.Random:
+    key = f"{task}|{init_state}|{seed}|{mode}".encode()
+    return random.Random(int.from_bytes(hashlib.sha256(key).digest()[:8], "big"))
+
+
+def random_string(length: int, rng: random.Random) -> str:
+    """Letters and single spaces, exactly ``length`` long, starting and ending with a letter."""
+    if length <= 0:
+        return ""
+    chars = [rng.choice(string.ascii_lowercase)]
+    while len(chars) < length:
+        space_ok = chars[-1] != " " and len(chars) < length - 1
+        chars.append(" " if space_ok and rng.random() < 0.18 else rng.choice(string.ascii_lowercase))
+    return "".join(chars)
+
+
+def common_action_string(length: int, rng: random.Random, avoid: str = "") -> str:
+    """Common action words joined by spaces, cut to exactly ``length`` characters."""
+    banned = set(avoid.lower().split())
+    words = [w for w in COMMON_ACTIONS if w not in banned] or list(COMMON_ACTIONS)
+    out = ""
+    while len(out) < length:
+        out = (out + " " + rng.choice(words)) if out else rng.choice(words)
+    out = out[:length]
+    if out.endswith(" "):  # never end on a space: replace it with a letter of the last word
+        out = out[:-1] + "s"
+    return out
+
+
+def fuse(task: str, mode: str, plan: Plan | None = None, *, init_state: int = 0, seed: int = 7,
+         clean: CleanConfig = CleanConfig()) -> str:
     check_name("fusion mode", mode, list(MODES))
-    return task
+    if mode == "none":
+        return task
+    if plan is None:
+        raise ValueError(f"fusion mode {mode!r} needs a plan; only 'none' works without one")
+    cleaned = clean_plan(plan, clean)
+    if mode == "cleaned":
+        return template(task, cleaned)
+    if mode == "raw":
+        return template(task, plan.subgoal_text())
+    if mode == "full":
+        return template(task, render(plan))
+    rng = control_rng(task, init_state, seed, mode)
+    if mode == "random":
+        return template(task, random_string(len(cleaned), rng))
+    return template(task, common_action_string(len(cleaned), rng, avoid=task))

@@ -44,10 +44,10 @@ def test_config_rejects_bad_values_with_the_valid_ones():
 
 
 def test_cases_cover_the_grid_grouped_by_task():
-    cfg = BenchConfig.from_options(suites="libero_goal,libero_10", modes="all", episodes=2, init_states="",
+    cfg = BenchConfig.from_options(suites="libero_goal,libero_10", modes="none", episodes=2, init_states="",
                                    seeds="7,8", policy="scripted", planner="none", protocol="openvla")
     cases = cfg.cases(lambda suite: 3)
-    assert len(cases) == 2 * 3 * 2 * 2 * 1
+    assert len(cases) == 2 * 3 * 2 * 2
     keys = [c.task_key for c in cases]
     assert keys == sorted(keys, key=keys.index)  # each task's cases are contiguous
     assert len({c.id for c in cases}) == len(cases)
@@ -56,8 +56,10 @@ def test_cases_cover_the_grid_grouped_by_task():
     assert explicit.init_states == (0, 3, 7)
 
 
-def test_only_mode_none_until_the_planner_pipeline_lands():
-    assert check_modes("all") == ("none",)
+def test_plan_modes_need_a_planner():
+    assert check_modes("all") == ("none", "cleaned", "raw", "full", "random", "common_action")
     assert fuse("put the bowl on the plate", "none") == "put the bowl on the plate"
-    with pytest.raises(UnknownNameError, match="fusion mode 'cleaned'"):
-        check_modes("none,cleaned")
+    with pytest.raises(UnknownNameError, match="fusion mode 'clean'; did you mean 'cleaned'"):
+        check_modes("none,clean")
+    with pytest.raises(ValueError, match="cleaned need a plan, and --planner none makes none"):
+        BenchConfig(modes=("none", "cleaned"))
