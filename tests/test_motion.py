@@ -23,12 +23,11 @@ def test_axis_angle_inverts_rotations(a, b, c):
 
 
 @settings(max_examples=200, deadline=None)
-@given(angles, angles)
-def test_grasp_yaw_is_the_nearest_equivalent(target, now):
-    yaw = m.nearest_grasp_yaw(target, m.down(now))
-    diff = np.angle(np.exp(1j * (yaw - now)))
-    assert abs(diff) <= np.pi / 2 + 1e-9
-    assert np.isclose(np.sin(2 * (yaw - target)), 0, atol=1e-9)  # same grasp up to a half turn
+@given(st.floats(-20, 20))
+def test_grasp_yaw_is_an_equivalent_near_the_start_pose(target):
+    yaw = m.grasp_yaw(target)
+    assert -np.pi / 2 - 1e-9 <= yaw <= np.pi / 2 + 1e-9
+    assert np.isclose(np.sin(2 * (yaw - target)), 0, atol=1e-6)  # same grasp up to a half turn
 
 
 def test_down_closes_the_fingers_along_world_y():

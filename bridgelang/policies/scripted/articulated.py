@@ -16,9 +16,11 @@ from bridgelang.policies.scripted import motion as m
 
 log = logging.getLogger("bridgelang.scripted")
 
-# Hand horizontal, pointing world -y, fingers closing along world z: the start pose pitched
-# a quarter turn about world x (the smallest turn there, so the wrist comes back easily).
-FACING_MINUS_Y = m.rot_x(-np.pi / 2) @ m.DOWN
+# Hand horizontal, pointing world -y, fingers closing along world z: the hand pointing down
+# with yaw pi, pitched a quarter turn about world x. The arm reaches the handles comfortably in
+# this pose, and a pure pitch brings it back to pointing down (``BACK_DOWN``) afterwards.
+BACK_DOWN = m.down(np.pi)
+FACING_MINUS_Y = m.rot_x(-np.pi / 2) @ BACK_DOWN
 DRAWER_OPEN_Q = -0.145  # LIBERO's Open is q < -0.14
 DRAWER_PULL = 0.19  # m pulled: a little past the travel, the hand slips along the handle
 KNOB_ON_Q = 0.6  # TurnOn is q >= 0.5
@@ -57,7 +59,7 @@ def open_drawer(scene, fixture: str, level: str):
         out = scene.eef_pos()
         yield from m.move(scene, [out[0], out[1] + 0.06, out[2]], rot, m.OPEN, tol=0.03, max_steps=10)
         # turn the hand back down in free space, above the drawer, before anything else
-        yield from m.move(scene, [out[0], out[1] + 0.06, out[2] + 0.12], m.down(0.0), m.OPEN, tol=0.03, rot_tol=0.15, max_steps=25)
+        yield from m.move(scene, [out[0], out[1] + 0.06, out[2] + 0.12], BACK_DOWN, m.OPEN, tol=0.03, rot_tol=0.15, max_steps=25)
         log.debug("open %s: q %.3f", joint, scene.joint(joint))
     return scene.joint(joint) < DRAWER_OPEN_Q
 
@@ -96,7 +98,7 @@ def turn_knob(scene, fixture: str, on: bool = True):
     hi = np.max([b.hi for b in bar], axis=0)
     centre = (lo + hi) / 2
     across = np.array([0.0, 1.0, 0.0]) if hi[0] - lo[0] > hi[1] - lo[1] else np.array([1.0, 0.0, 0.0])
-    yaw = m.nearest_grasp_yaw(float(np.arctan2(-across[0], across[1])), scene.eef_rotation())
+    yaw = m.grasp_yaw(float(np.arctan2(-across[0], across[1])))
     grasp = np.array([centre[0], centre[1], top - 0.012])
     for _attempt in range(2):
         done = (scene.joint(joint) >= KNOB_ON_Q) if on else (scene.joint(joint) <= 0.05)

@@ -9,10 +9,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import logging
+
 import numpy as np
 
 from bridgelang.policies.scripted.motion import FINGERTIP_BELOW_EEF
 
+log = logging.getLogger("bridgelang.scripted")
 RIM_KINDS = ("bowl", "mug", "ramekin", "cup")
 RIM_WALL_INSET = 0.008  # m: from the outer edge to the middle of a bowl's wall
 RIM_DEPTH = 0.018  # m: how far below the rim top the fingers pinch
@@ -46,16 +49,35 @@ def plan_grasp(scene, name: str, attempt: int = 0) -> Grasp:
 
 
 def top_grasp(scene, name: str) -> Grasp:
+    """Top-down across the narrower side, slid along the longer side away from neighbours.
+
+    In LIBERO's cluttered scenes the open hand, landing on a tall neighbour, knocks a flat box
+    away; among a few points along the box the one whose footprint is clearest wins.
+    """
     world, local, rot = scene.box(name), scene.local_box(name), scene.rotation(name)
-    # close across the narrower horizontal side of the object
     axis = 0 if local.size[0] <= local.size[1] else 1
-    closing = rot[:, axis].copy()
-    closing[2] = 0.0
-    if np.linalg.norm(closing) < 1e-6:
-        closing = np.array([0.0, 1.0, 0.0])
+    closing = _flat(rot[:, axis])
+    along = np.array([-closing[1], closing[0], 0.0])
     height = world.size[2]
     z = max(world.hi[2] - min(TOP_DEPTH, 0.5 * height), world.lo[2] + FINGERTIP_BELOW_EEF + FLOOR_CLEARANCE)
-    return Grasp(np.array([world.center[0], world.center[1], z]), yaw_closing_along(closing), "top")
+    centre = np.array([world.center[0], world.center[1], z])
+    slack = max(0.0, 0.5 * local.size[1 - axis] - 0.015)  # keep the fingers on the object
+    obstacles = scene.obstacle_boxes(exclude=(name,))
+    options = []
+    for shift in (0.0, 0.015, -0.015, 0.03, -0.03):
+        if abs(shift) > slack:
+            continue
+        point = centre + along * shift
+        blocked = hand_blocked(obstacles, point, closing, z - FINGERTIP_BELOW_EEF)
+        options.append((blocked, abs(shift), point))
+    _, _, point = min(options, key=lambda o: (round(o[0], 6), o[1]))
+    return Grasp(point, yaw_closing_along(closing), "top")
+
+
+def _flat(v: np.ndarray) -> np.ndarray:
+    flat = np.array([v[0], v[1], 0.0])
+    n = np.linalg.norm(flat)
+    return flat / n if n > 1e-6 else np.array([0.0, 1.0, 0.0])
 
 
 def rim_points(scene, name: str) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -124,6 +146,7 @@ def rim_grasp(scene, name: str, attempt: int = 0) -> Grasp:
         score = -1000.0 * blocked + 0.5 * min(side_room, 0.06) + 0.5 * point[2] - 0.05 * reach
         options.append((score, point, radial))
     options.sort(key=lambda o: o[0], reverse=True)
+    log.debug("rim options for %s: %s", name, [(round(o[0], 3), np.round(o[1], 3).tolist()) for o in options])
     _, point, radial = options[attempt % len(options)]
     pos = point.copy()
     pos[2] -= RIM_DEPTH

@@ -58,12 +58,10 @@ def down(yaw: float = 0.0) -> np.ndarray:
     return rot_z(yaw) @ DOWN
 
 
-def nearest_grasp_yaw(yaw: float, current: np.ndarray) -> float:
-    """A parallel gripper is symmetric under a half turn: pick the equivalent yaw nearest now."""
-    closing = current[:, 0]  # the hand's x axis: the direction the fingers close along
-    now = np.arctan2(-closing[0], closing[1])  # yaw 0 closes along world y
-    options = [yaw + k * np.pi for k in (-2, -1, 0, 1, 2)]
-    return min(options, key=lambda y: abs(np.angle(np.exp(1j * (y - now)))))
+def grasp_yaw(yaw: float) -> float:
+    """A parallel gripper is symmetric under a half turn: use the equivalent yaw in
+    [-pi/2, pi/2], around the start pose, where the wrist's last joint has room either way."""
+    return float((yaw + np.pi / 2) % np.pi - np.pi / 2)
 
 
 def action(scene, pos, rot: np.ndarray, grip: float, speed: float = 1.0, gain: float = 1.0) -> np.ndarray:

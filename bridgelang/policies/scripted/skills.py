@@ -39,7 +39,7 @@ def rot_for(yaw: float) -> np.ndarray:
 def pick(scene, hand: Hand, name: str):
     for attempt in range(GRASP_TRIES):
         grasp = plan_grasp(scene, name, attempt)
-        yaw = m.nearest_grasp_yaw(grasp.yaw, scene.eef_rotation())
+        yaw = m.grasp_yaw(grasp.yaw)
         rot = rot_for(yaw)
         start_z = scene.pos(name)[2]
         above = grasp.pos + np.array([0.0, 0.0, APPROACH_HEIGHT])
