@@ -1,6 +1,6 @@
 """The ``bridgelang`` command. The bench itself stays plain pytest (``pytest bench``).
 
-Subcommands now: ``tasks`` (the catalog), ``versions``, ``summary RUN``. Later issues add
+Subcommands now: ``tasks`` (the catalog), ``versions``, ``summary RUN``, ``table RUN --out F``. Later issues add
 ``plan``, ``report``, ``gate``, ``serve-policy``, ``merge``, ``dataset`` and ``train``.
 """
 
@@ -44,6 +44,27 @@ def _summary(args) -> int:
     return 0
 
 
+def _table(args) -> int:
+    """Write a run's per-task table (JSON with config and versions, and markdown)."""
+    from bridgelang import summary
+    from bridgelang.results import read_records
+
+    run = Path(args.run)
+    records = read_records(run / "episodes.jsonl")
+    meta = json.loads((run / "run.json").read_text()) if (run / "run.json").exists() else {}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    body = {"source_run": run.name, "config": meta.get("config"), "versions": records[0]["versions"] if records else {},
+            "labels": summary.labels(records) if records else "", "suites": summary.suite_mode_table(records),
+            "tasks": summary.per_task_rows(records)}
+    out.with_suffix(".json").write_text(json.dumps(body, indent=1) + "\n")
+    md = [f"# Per-task results of run {run.name}", "", body["labels"], "", "```", body["suites"], "```", "",
+          summary.per_task_markdown(records), "", f"Versions: `{json.dumps(body['versions'])}`", ""]
+    out.with_suffix(".md").write_text("\n".join(md))
+    print(f"wrote {out.with_suffix('.json')} and {out.with_suffix('.md')} ({len(records)} episodes)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="bridgelang", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -55,6 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("summary", help="print the results table of a run")
     p.add_argument("run", help="reports/<run-id> or its episodes.jsonl")
     p.set_defaults(func=_summary)
+    p = sub.add_parser("table", help="write a run's per-task table as JSON and markdown")
+    p.add_argument("run", help="reports/<run-id>")
+    p.add_argument("--out", required=True, help="output path without suffix, e.g. baselines/scripted-none")
+    p.set_defaults(func=_table)
     return parser
 
 

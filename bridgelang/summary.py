@@ -43,3 +43,25 @@ def timing_line(records: list[dict]) -> str:
     return (f"{len(records)} episodes, {wall:.0f} s in episodes: policy {sum(r['policy_s'] for r in records) / n:.2f} s, "
             f"simulator {sum(r['sim_s'] for r in records) / n:.2f} s, planner {sum(r['plan_s'] for r in records) / n:.2f} s"
             " per episode")
+
+
+def per_task_rows(records: list[dict]) -> list[dict]:
+    """One row per (suite, task, mode): successes / trials, rate, interval, errors, language."""
+    language = {(r["suite"], r["task_id"]): r["task"] for r in records}
+    errors = defaultdict(int)
+    for r in records:
+        errors[(r["suite"], r["task_id"], r["mode"])] += r["status"] != "ok"
+    rows = []
+    for (suite, task_id, mode), rate in rates_by(records, ("suite", "task_id", "mode")).items():
+        lo, hi = rate.interval
+        rows.append({"suite": suite, "task_id": task_id, "mode": mode, "successes": rate.successes,
+                     "trials": rate.trials, "rate": round(rate.value, 4), "wilson95": [round(lo, 4), round(hi, 4)],
+                     "errors": errors[(suite, task_id, mode)], "task": language[(suite, task_id)]})
+    return rows
+
+
+def per_task_markdown(records: list[dict]) -> str:
+    rows = [[r["suite"], f"t{r['task_id']:02d}", r["mode"], f"{r['successes']}/{r['trials']}",
+             f"{100 * r['rate']:.0f}%", r["errors"], r["task"]] for r in per_task_rows(records)]
+    return tabulate(rows, headers=["suite", "task", "mode", "successes/trials", "rate", "errors", "instruction"],
+                    tablefmt="github")
