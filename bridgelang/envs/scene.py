@@ -126,6 +126,16 @@ class SceneView:
     def has_joint(self, joint: str) -> bool:
         return joint in self._env.sim.model.joint_names
 
+    def joint_axis(self, joint: str) -> np.ndarray:
+        """The joint's axis in world coordinates."""
+        import mujoco
+
+        m = self._model
+        jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, joint)
+        if jid < 0:
+            raise KeyError(f"no joint named {joint!r}")
+        return self._data.xmat[m.jnt_bodyid[jid]].reshape(3, 3) @ m.jnt_axis[jid]
+
     def joint_part_boxes(self, joint: str) -> list[Box]:
         """World boxes of the solid geoms on the body a joint moves (a drawer, a knob)."""
         import mujoco

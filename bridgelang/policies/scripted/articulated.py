@@ -34,50 +34,86 @@ def drawer_joint(scene, fixture: str, level: str) -> str:
     return joint
 
 
+def open_direction(scene, joint: str) -> np.ndarray:
+    """The horizontal world direction a drawer slides out (its q decreases as it opens)."""
+    d = -np.asarray(scene.joint_axis(joint), dtype=float)
+    d[2] = 0.0
+    return d / max(np.linalg.norm(d), 1e-9)
+
+
 def handle_box(scene, joint: str):
-    return max(scene.joint_part_boxes(joint), key=lambda b: b.hi[1])
+    out = open_direction(scene, joint)
+    return max(scene.joint_part_boxes(joint), key=lambda b: float(b.center @ out))
+
+
+def facing(out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(hand horizontal pointing against ``out``, the pointing-down pose a pitch away)."""
+    turn = m.rot_z(float(np.arctan2(-out[0], out[1])))  # +y -> out
+    return turn @ FACING_MINUS_Y, turn @ BACK_DOWN
+
+
+def front_inner(scene, joint: str) -> float:
+    """How far along the open direction the front panel's inner face is."""
+    out = open_direction(scene, joint)
+    side = np.array([-out[1], out[0], 0.0])
+    panels = [b for b in scene.joint_part_boxes(joint) if abs(float(b.size @ side)) > 0.1]
+    front = max(panels, key=lambda b: float(b.center @ out))
+    return min(float(c @ out) for c in (front.lo, front.hi))
 
 
 def open_drawer(scene, fixture: str, level: str):
     joint = drawer_joint(scene, fixture, level)
+    out = open_direction(scene, joint)
+    rot, back_down = facing(out)
     for _attempt in range(2):
         if scene.joint(joint) < DRAWER_OPEN_Q:
             return True
         h = handle_box(scene, joint).center
-        rot = FACING_MINUS_Y
         here = scene.eef_pos()
-        yield from m.move(scene, [here[0], h[1] + 0.14, max(here[2], h[2] + 0.08)], rot, m.OPEN, tol=0.03, gain=1.5, max_steps=40)
-        yield from m.move(scene, [h[0], h[1] + 0.12, h[2]], rot, m.OPEN, tol=0.015, gain=1.5, max_steps=40)
-        yield from m.move(scene, [h[0], h[1] + 0.005, h[2]], rot, m.OPEN, tol=0.008, speed=0.5, max_steps=30)
+        start = h + out * 0.14
+        yield from m.move(scene, [start[0], start[1], max(here[2], h[2] + 0.08)], rot, m.OPEN, tol=0.03, gain=1.5, max_steps=40)
+        yield from m.move(scene, h + out * 0.12, rot, m.OPEN, tol=0.015, gain=1.5, max_steps=40)
+        yield from m.move(scene, h + out * 0.005, rot, m.OPEN, tol=0.008, speed=0.5, max_steps=30)
         yield from m.hold(scene, rot, m.CLOSE, 10)
-        pull = [h[0], h[1] + DRAWER_PULL, h[2]]
+        pull = h + out * DRAWER_PULL
         for _ in range(50):  # pull until the drawer reads open, not until the hand arrives
             if scene.joint(joint) < DRAWER_OPEN_Q - 0.01:
                 break
             yield m.action(scene, pull, rot, m.CLOSE, speed=0.35)
         yield from m.hold(scene, rot, m.OPEN, 6)
-        out = scene.eef_pos()
-        yield from m.move(scene, [out[0], out[1] + 0.06, out[2]], rot, m.OPEN, tol=0.03, max_steps=10)
+        away = scene.eef_pos() + out * 0.06
+        yield from m.move(scene, away, rot, m.OPEN, tol=0.03, max_steps=10)
         # turn the hand back down in free space, above the drawer, before anything else
-        yield from m.move(scene, [out[0], out[1] + 0.06, out[2] + 0.12], BACK_DOWN, m.OPEN, tol=0.03, rot_tol=0.15, max_steps=25)
+        yield from m.move(scene, away + np.array([0.0, 0.0, 0.12]), back_down, m.OPEN, tol=0.03, rot_tol=0.15, max_steps=25)
         log.debug("open %s: q %.3f", joint, scene.joint(joint))
     return scene.joint(joint) < DRAWER_OPEN_Q
 
 
 def close_drawer(scene, fixture: str, level: str):
+    """Push the drawer front back with a closed hand pointing down, fingers across the front.
+
+    Known limit: for a low drawer far from the robot the forearm rides over the cabinet's top
+    and stalls the push about halfway (libero_10 task 3); a horizontal hand does not fit above
+    the table there either.
+    """
     joint = drawer_joint(scene, fixture, level)
-    rot = m.down(np.pi / 2)  # fingers across x: the closed hand is a wide paddle
+    out = open_direction(scene, joint)
+    side = np.array([-out[1], out[0], 0.0])
+    rot = m.down(m.grasp_yaw(float(np.arctan2(-side[0], side[1]))))
     for _attempt in range(2):
         if scene.joint(joint) > 0.0:
             return True
-        front = handle_box(scene, joint)
-        h = front.center
+        h = handle_box(scene, joint).center
         here = scene.eef_pos()
-        yield from m.move(scene, [h[0], front.hi[1] + 0.05, max(here[2], h[2] + 0.12)], rot, m.CLOSE, tol=0.02, gain=1.5, max_steps=40)
-        yield from m.move(scene, [h[0], front.hi[1] + 0.05, h[2] + 0.01], rot, m.CLOSE, tol=0.01, max_steps=30)
-        closed_y = front.hi[1] + 0.05 + scene.joint(joint) - 0.02
-        yield from m.move(scene, [h[0], closed_y, h[2] + 0.01], rot, m.CLOSE, tol=0.008, speed=0.4, max_steps=40)
-        yield from m.move(scene, scene.eef_pos() + np.array([0.0, 0.06, 0.08]), rot, m.CLOSE, tol=0.03, max_steps=15)
+        start = h + out * 0.06
+        yield from m.move(scene, [start[0], start[1], max(here[2], h[2] + 0.12)], rot, m.CLOSE, tol=0.02, gain=1.5, max_steps=40)
+        yield from m.move(scene, start + np.array([0.0, 0.0, 0.01]), rot, m.CLOSE, tol=0.01, max_steps=30)
+        shut = h + out * (scene.joint(joint) - 0.03) + np.array([0.0, 0.0, 0.01])
+        for _ in range(40):  # a full-scale goal: the push force grows with the goal error
+            if scene.joint(joint) > 0.0:
+                break
+            yield m.action(scene, shut, rot, m.CLOSE, speed=1.0, gain=2.0)
+        yield from m.move(scene, scene.eef_pos() + out * 0.06 + np.array([0.0, 0.0, 0.08]), rot, m.CLOSE, tol=0.03, max_steps=15)
         log.debug("close %s: q %.3f", joint, scene.joint(joint))
     return scene.joint(joint) > 0.0
 

@@ -22,8 +22,13 @@ RIM_DEPTH = 0.018  # m: how far below the rim top the fingers pinch
 TOP_DEPTH = 0.03  # m: how far below a box's top the fingers pinch
 FLOOR_CLEARANCE = 0.004  # m: fingertips stay this far above the surface underneath
 FINGER_REACH = 0.055  # m: half the span the open hand needs around the grasp point
-HAND_HALF_SPAN = 0.05  # m: the open fingers' half extent along the closing direction
-HAND_HALF_WIDTH = 0.035  # m: the hand's half width across it (the palm is wider than the fingers)
+FINGER_HALF_SPAN = 0.07  # m: the open fingers' outer faces, from the eef along the closing direction
+FINGER_HALF_WIDTH = 0.013
+PALM_HALF_SPAN = 0.105
+PALM_HALF_WIDTH = 0.035
+PALM_ABOVE_EEF = 0.024  # m: the palm's underside above the eef site
+YAW_TRIES = (0.0, 0.35, -0.35, 0.6, -0.6)  # rad off the narrow axis: still a firm pinch
+MAX_PINCH = 0.07  # m: the widest cross-section the open fingers close on reliably
 
 
 @dataclass(frozen=True)
@@ -62,16 +67,28 @@ def top_grasp(scene, name: str) -> Grasp:
     z = max(world.hi[2] - min(TOP_DEPTH, 0.5 * height), world.lo[2] + FINGERTIP_BELOW_EEF + FLOOR_CLEARANCE)
     centre = np.array([world.center[0], world.center[1], z])
     slack = max(0.0, 0.5 * local.size[1 - axis] - 0.015)  # keep the fingers on the object
+    narrow, wide = local.size[axis], local.size[1 - axis]
     obstacles = scene.obstacle_boxes(exclude=(name,))
     options = []
-    for shift in (0.0, 0.015, -0.015, 0.03, -0.03):
-        if abs(shift) > slack:
+    for turn in YAW_TRIES:
+        width = narrow / max(np.cos(turn), 1e-6)
+        if turn and (width > min(MAX_PINCH, wide)):
             continue
-        point = centre + along * shift
-        blocked = hand_blocked(obstacles, point, closing, z - FINGERTIP_BELOW_EEF)
-        options.append((blocked, abs(shift), point))
-    _, _, point = min(options, key=lambda o: (round(o[0], 6), o[1]))
+        c = rot_z2(turn) @ closing[:2]
+        closing_t = np.array([c[0], c[1], 0.0])
+        for shift in (0.0, 0.015, -0.015, 0.03, -0.03):
+            if abs(shift) > slack:
+                continue
+            point = centre + along * shift
+            blocked = hand_blocked(obstacles, point, closing_t)
+            options.append((round(blocked, 6), abs(turn) + abs(shift), point, closing_t))
+    _, _, point, closing = min(options, key=lambda o: (o[0], o[1]))
     return Grasp(point, yaw_closing_along(closing), "top")
+
+
+def rot_z2(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s], [s, c]])
 
 
 def _flat(v: np.ndarray) -> np.ndarray:
@@ -115,21 +132,32 @@ def clearance(obstacles, point: np.ndarray, z_low: float) -> float:
     return best
 
 
-def hand_blocked(obstacles, point: np.ndarray, closing: np.ndarray, z_tip: float) -> float:
-    """How much of the descending hand's footprint overlaps anything above its fingertips (m^2)."""
-    across = np.array([-closing[1], closing[0]])
-    corners = [point[:2] + a * closing[:2] * HAND_HALF_SPAN + b * across * HAND_HALF_WIDTH
-               for a in (-1, 1) for b in (-1, 1)]
+def _overlap(obstacles, centre_xy, along, half_along, half_across, z_from) -> float:
+    across = np.array([-along[1], along[0]])
+    corners = [centre_xy + a * along[:2] * half_along + b * across * half_across for a in (-1, 1) for b in (-1, 1)]
     lo, hi = np.min(corners, axis=0), np.max(corners, axis=0)
-    overlap = 0.0
+    total = 0.0
     for _, box in obstacles:
-        if box.hi[2] <= z_tip:
+        if box.hi[2] <= z_from:
             continue
         w = min(hi[0], box.hi[0]) - max(lo[0], box.lo[0])
         h = min(hi[1], box.hi[1]) - max(lo[1], box.lo[1])
         if w > 0 and h > 0:
-            overlap += w * h
-    return overlap
+            total += w * h
+    return total
+
+
+def hand_blocked(obstacles, eef: np.ndarray, closing: np.ndarray, z_tip: float | None = None) -> float:
+    """How much of the hand, with its eef at ``eef``, overlaps obstacles (m^2, 0 = clear).
+
+    Two layers, measured on the Panda hand here: the open fingers (+-7 cm along the closing
+    direction, +-1.3 cm across, from the fingertips up) and the palm above them (+-10.5 cm by
+    +-3.5 cm, from 2.4 cm above the eef site up).
+    """
+    z_tip = eef[2] - FINGERTIP_BELOW_EEF if z_tip is None else z_tip
+    fingers = _overlap(obstacles, eef[:2], closing, FINGER_HALF_SPAN, FINGER_HALF_WIDTH, z_tip)
+    palm = _overlap(obstacles, eef[:2], closing, PALM_HALF_SPAN, PALM_HALF_WIDTH, eef[2] + PALM_ABOVE_EEF)
+    return fingers + palm
 
 
 def rim_grasp(scene, name: str, attempt: int = 0) -> Grasp:
@@ -137,7 +165,7 @@ def rim_grasp(scene, name: str, attempt: int = 0) -> Grasp:
     options = []
     for point, radial in rim_points(scene, name):
         z = point[2] - RIM_DEPTH
-        blocked = hand_blocked(obstacles, point, radial, z - FINGERTIP_BELOW_EEF)
+        blocked = hand_blocked(obstacles, np.array([point[0], point[1], z]), radial)
         side_room = clearance(obstacles, point + radial * FINGER_REACH, z)
         reach = float(np.linalg.norm(point[:2] - scene.robot_base_pos()[:2]))
         # never descend onto something; then prefer room behind the outer finger, the rim's

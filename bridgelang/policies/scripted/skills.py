@@ -16,11 +16,13 @@ from bridgelang.policies.scripted.grasps import plan_grasp
 
 APPROACH_HEIGHT = 0.10  # m above the grasp point before descending
 LIFT_HEIGHT = 0.12  # m lifted after a grasp
+HAND_CLEARANCE = 0.03  # m: the empty hand's fingertips pass this far above obstacles
 CARRY_MARGIN = 0.06  # m: a carried object's bottom clears every obstacle on the way by this
 RELEASE_GAP = 0.015  # m: an object is let go this far above the surface under it
 MIN_HELD_GAP = 0.0022  # finger gap: fully closed on nothing reads ~0.0014; a bowl wall ~0.0035
 MIN_LIFT = 0.02  # m an object must rise for a grasp to count
 GRASP_TRIES = 3
+RETREAT, RETREAT_INSIDE = 0.06, 0.12  # m risen after letting go on a surface / into a container
 CLOSE_STEPS = 10  # the fingers need about this many steps to close on an object
 OPEN_STEPS = 6
 log = logging.getLogger("bridgelang.scripted")
@@ -43,8 +45,11 @@ def pick(scene, hand: Hand, name: str):
         rot = rot_for(yaw)
         start_z = scene.pos(name)[2]
         above = grasp.pos + np.array([0.0, 0.0, APPROACH_HEIGHT])
-        if scene.eef_pos()[2] < above[2] - 0.03:  # rise before travelling sideways
-            yield from m.move(scene, _over(scene, scene.eef_pos(), above[2]), rot, m.OPEN, tol=0.03, gain=1.5, max_steps=20)
+        travel = max(above[2], hand_travel_height(scene, scene.eef_pos(), above))
+        if scene.eef_pos()[2] < travel - 0.03:  # rise before travelling sideways
+            yield from m.move(scene, _over(scene, scene.eef_pos(), travel), rot, m.OPEN, tol=0.03, gain=1.5, max_steps=20)
+        if travel > above[2] + 0.03:  # something tall on the way: cross above it, then descend
+            yield from m.move(scene, _over(scene, above, travel), rot, m.OPEN, tol=0.03, gain=1.5, max_steps=50)
         yield from m.move(scene, above, rot, m.OPEN, tol=0.015, gain=1.5, max_steps=50)
         reached = yield from m.move(scene, grasp.pos, rot, m.OPEN, tol=0.008, speed=0.6, max_steps=25)
         log.debug("descend to %s reached=%s eef %s", np.round(grasp.pos, 3), reached, np.round(scene.eef_pos(), 3))
@@ -72,6 +77,15 @@ def holding(scene, name: str, start_z: float) -> bool:
         and scene.pos(name)[2] > start_z + MIN_LIFT
         and scene.gripper_touches(name)
     )
+
+
+def hand_travel_height(scene, start, end) -> float:
+    """Lowest eef height at which the empty hand's fingertips clear everything on the way."""
+    top = 0.0
+    for _, box in scene.obstacle_boxes():
+        if _segment_hits_box(np.asarray(start[:2]), np.asarray(end[:2]), box, pad=0.06):
+            top = max(top, box.hi[2])
+    return top + HAND_CLEARANCE + m.FINGERTIP_BELOW_EEF
 
 
 def carry_height(scene, name: str, xy_from, xy_to) -> float:
@@ -111,5 +125,7 @@ def place(scene, hand: Hand, target_xy, surface_z: float, *, inside: bool = Fals
               np.round(scene.pos(name), 3))
     yield from m.hold(scene, rot, m.OPEN, OPEN_STEPS)
     hand.held = None
-    yield from m.move(scene, scene.eef_pos() + np.array([0.0, 0.0, 0.06]), rot, m.OPEN, tol=0.03, max_steps=10)
+    # rise clear of a container's rim before going anywhere, or the hand drags it along
+    up = RETREAT_INSIDE if inside else RETREAT
+    yield from m.move(scene, scene.eef_pos() + np.array([0.0, 0.0, up]), rot, m.OPEN, tol=0.03, max_steps=15)
     return True

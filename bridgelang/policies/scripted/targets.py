@@ -48,4 +48,22 @@ def _fixture_place(scene, relation: str, phrase: str, fixture: str) -> Place:
     if site is None:
         raise ValueError(f"no region of {fixture} fits {relation!r} {phrase!r}; regions: {', '.join(sites)}")
     pos = scene.site_pos(site)
+    level = next((p for p in ("top", "middle", "bottom") if p in site.split("_")), None)
+    if relation == "in" and level and scene.has_joint(f"{fixture}_{level}_level"):
+        return _into_drawer(scene, fixture, level, site, pos)
     return Place(pos[:2], float(pos[2]), inside=relation == "in", name=fixture, site=site, fixture=fixture)
+
+
+DRAWER_FRONT_MARGIN = 0.065  # m from the front panel's inner face to the placed object's centre
+
+
+def _into_drawer(scene, fixture: str, level: str, site: str, pos) -> Place:
+    """An open drawer is mostly still inside the cabinet: aim at the part that is pulled out."""
+    from bridgelang.policies.scripted.articulated import front_inner, open_direction
+
+    joint = f"{fixture}_{level}_level"
+    out = open_direction(scene, joint)
+    floor = min(b.lo[2] for b in scene.joint_part_boxes(joint)) + 0.008
+    xy = np.asarray(pos[:2], dtype=float)
+    xy = xy + out[:2] * ((front_inner(scene, joint) - DRAWER_FRONT_MARGIN) - float(xy @ out[:2]))
+    return Place(xy, float(floor), inside=True, name=fixture, site=site, fixture=fixture)
