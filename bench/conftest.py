@@ -20,7 +20,7 @@ import pytest
 from bridgelang.bench_config import DEFAULT_EPISODES, DEFAULT_SEED, BenchConfig
 from bridgelang.envs.suites import MAIN_SUITES, tasks
 from bridgelang.registry import UnknownNameError
-from bridgelang.results import new_run_id, read_records, versions
+from bridgelang.results import git_commit, new_run_id, read_records, versions
 
 RUN_ID_KEY = "bridgelang_run_id"
 
@@ -65,7 +65,7 @@ def pytest_configure(config):
     config._bridgelang_run_id = config.getoption("--run-id") or new_run_id()
     run_dir = Path(config.getoption("--reports-dir")) / config._bridgelang_run_id
     run_dir.mkdir(parents=True, exist_ok=True)
-    meta = {"run_id": config._bridgelang_run_id, "config": bench.as_record(), "versions": versions(),
+    meta = {"run_id": config._bridgelang_run_id, "commit": git_commit(), "config": bench.as_record(), "versions": versions(),
             "args": config.invocation_params.args}
     (run_dir / "run.json").write_text(json.dumps(meta, indent=2, default=str))
 

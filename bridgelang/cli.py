@@ -47,18 +47,19 @@ def _summary(args) -> int:
 def _table(args) -> int:
     """Write a run's per-task table (JSON with config and versions, and markdown)."""
     from bridgelang import summary
-    from bridgelang.results import read_records
+    from bridgelang.results import git_commit, read_records
 
     run = Path(args.run)
     records = read_records(run / "episodes.jsonl")
     meta = json.loads((run / "run.json").read_text()) if (run / "run.json").exists() else {}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    body = {"source_run": run.name, "config": meta.get("config"), "versions": records[0]["versions"] if records else {},
+    commit = args.commit or meta.get("commit") or f"{git_commit()} (HEAD when tabled; the run did not record one)"
+    body = {"source_run": run.name, "commit": commit, "config": meta.get("config"), "versions": records[0]["versions"] if records else {},
             "labels": summary.labels(records) if records else "", "suites": summary.suite_mode_table(records),
             "tasks": summary.per_task_rows(records)}
     out.with_suffix(".json").write_text(json.dumps(body, indent=1) + "\n")
-    md = [f"# Per-task results of run {run.name}", "", body["labels"], "", "```", body["suites"], "```", "",
+    md = [f"# Per-task results of run {run.name}", "", f"Code: commit `{body['commit']}`. {body['labels']}", "", "```", body["suites"], "```", "",
           summary.per_task_markdown(records), "", f"Versions: `{json.dumps(body['versions'])}`", ""]
     out.with_suffix(".md").write_text("\n".join(md))
     print(f"wrote {out.with_suffix('.json')} and {out.with_suffix('.md')} ({len(records)} episodes)")
@@ -79,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("table", help="write a run's per-task table as JSON and markdown")
     p.add_argument("run", help="reports/<run-id>")
     p.add_argument("--out", required=True, help="output path without suffix, e.g. baselines/scripted-none")
+    p.add_argument("--commit", help="the commit the run's code was at, if run.json does not record it")
     p.set_defaults(func=_table)
     return parser
 

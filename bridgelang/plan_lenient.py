@@ -31,9 +31,15 @@ from bridgelang.plan import (
     subgoal_verb,
 )
 
-REPEAT_MIN = 5  # an n-gram repeated this many times in a row is a loop, not a plan
+# A loop: an n-gram repeated REPEAT_MIN times in a row that runs to the end of the text (the
+# model was cut off while repeating), or LONG_LOOP times anywhere. A finished plan may repeat a
+# word a few times ("grasp a a a a a" is valid); it does not run on like the paper's beans.
+REPEAT_MIN = 5
+LONG_LOOP = 12
+END_SLACK = 3  # tokens after the loop's last repetition that still count as "to the end"
 MAX_NGRAM = 8
 _TAG = re.compile(r"<\s*(/?)\s*(objects|relations|subgoals)\s*>", re.I)
+_CLOSE_SUBGOALS = re.compile(r"(?i)</\s*subgoals\s*>")
 _FENCE = re.compile(r"```[a-zA-Z]*\n?")
 
 
@@ -83,7 +89,7 @@ def _normalise(text: str, findings: list[Finding]) -> str:
 
 
 def find_repetition(text: str):
-    """(position, n-gram, times) of the first n-gram repeated REPEAT_MIN+ times in a row."""
+    """(position, n-gram, times) of the first degenerate loop (see REPEAT_MIN), or None."""
     spans = [(m.start(), m.group()) for m in re.finditer(r"[^\s:,;]+|[:,;]", text)]
     tokens = [t for _, t in spans]
     for n in range(1, MAX_NGRAM + 1):
@@ -93,7 +99,10 @@ def find_repetition(text: str):
             times = 1
             while tokens[i + times * n: i + (times + 1) * n] == gram:
                 times += 1
-            if times >= REPEAT_MIN and not all(t in ":,;" for t in gram):
+            rest = tokens[i + times * n:]
+            cut_off = rest == gram[:len(rest)] or len(rest) <= END_SLACK  # a partial last repeat
+            to_end = cut_off and not any(_CLOSE_SUBGOALS.match(t) for t in rest)
+            if (times >= LONG_LOOP or (times >= REPEAT_MIN and to_end)) and not all(t in ":,;" for t in gram):
                 return spans[i][0], " ".join(gram), times
             i += max(1, (times - 1) * n) if times > 1 else 1
     return None

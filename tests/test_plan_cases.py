@@ -48,6 +48,7 @@ def test_lenient_recovers_and_reports(text, codes):
 
 @pytest.mark.parametrize("text, kind", [
     ("<objects> " + "bean : black : 1 " * 60, "repetition"),
+    ("<objects> " + "bean : black : 1 " * 6 + "bean : bl", "repetition"),  # cut off mid-repeat
     ("<objects> bowl:black:1 plate:gray:1 </objects> <relations> bowl:on", "truncation"),
     ("<objects> bowl:black:1 </objects> <relations> </relations> <subgoals> </subgoals>", "empty_subgoals"),
     ("I think you should pick up the bowl.", "no_plan"),
@@ -56,6 +57,12 @@ def test_lenient_recovers_and_reports(text, codes):
 def test_degenerate_output_is_classified_not_passed_on(text, kind):
     result = parse_lenient(text)
     assert result.plan is None and result.degenerate == kind
+
+
+def test_a_finished_plan_may_repeat_a_word():
+    # found by the fuzz profile: a short repeat inside a closed plan is not a loop
+    text = "<objects> </objects> <relations> </relations> <subgoals> 1:grasp a a a a a </subgoals>"
+    assert parse_lenient(text).degenerate is None
 
 
 def test_cleaning_drops_numbering_empties_and_duplicates():

@@ -79,7 +79,7 @@ def test_bench_selects_exactly_one_episode_by_id(tmp_path):
     assert rows[0]["versions"]["mujoco"] == "3.3.2"
     assert "bridgelang results" in out.stdout and "1/1" in out.stdout or "0/1" in out.stdout
     meta = json.loads((tmp_path / "one" / "run.json").read_text())
-    assert meta["config"]["policy"] == "scripted"
+    assert meta["config"]["policy"] == "scripted" and "commit" in meta
 
 
 def test_unknown_option_values_fail_at_collection():
