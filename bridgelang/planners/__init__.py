@@ -1,7 +1,8 @@
 """Planners: write the three-part plan text once per episode, before the first action.
 
-Only the ``none`` planner exists until the plan text pipeline lands: it makes no plan, and
-the bench's mode axis holds only ``none``. Backends are chosen by name from ``PLANNERS``.
+Only the ``none`` planner is registered so far: it makes no plan, so the bench runs mode
+``none`` alone. ``PlanResult`` and the ``PlanCache`` wrapper are in place for the backends to
+come. Backends are chosen by name from ``PLANNERS``.
 """
 
 from __future__ import annotations
@@ -23,7 +24,10 @@ class PlannerInfo:
 
 
 class Planner(Protocol):
+    """``plan(first frame, task) -> PlanResult`` (bridgelang.planners.result), once per episode."""
+
     info: PlannerInfo
+    config_hash: str  # part of the plan cache key: change the config, and cached plans miss
 
     def plan(self, image: np.ndarray | None, task: str): ...
 
@@ -32,6 +36,7 @@ class NoPlanner:
     """Makes no plan: the policy gets the task alone."""
 
     info = PlannerInfo("none", "none", needs_image=False, description="no planner")
+    config_hash = "none"
 
     def plan(self, image, task):
         return None

@@ -1,0 +1,87 @@
+"""A plan cache that wraps any planner: plans are made once and stored in SQLite.
+
+The key is (planner id + config hash, task, hash of the first frame). A hit re-parses the
+stored raw text, so findings always come from the current parser. A corrupt or foreign file is
+an error that names it; nothing is deleted. Writers from several processes (xdist workers) are
+safe: SQLite serialises them, and a key written twice keeps its first plan.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import time
+from pathlib import Path
+
+from bridgelang.planners.result import PlanResult, error_result, image_hash, result_from_text
+
+SCHEMA = """CREATE TABLE IF NOT EXISTS plans (
+    key TEXT PRIMARY KEY, planner_id TEXT, config_hash TEXT, task TEXT, image_hash TEXT,
+    raw TEXT, status TEXT, error TEXT, latency_s REAL, created_at TEXT)"""
+
+
+class PlanCacheError(RuntimeError):
+    """The store cannot be used; the message names the file and what to do."""
+
+
+class PlanCache:
+    def __init__(self, planner, path: str | Path):
+        self.planner = planner
+        self.path = Path(path)
+        self.calls = 0  # plans the wrapped planner had to make
+        self.hits = 0
+        self.info = planner.info
+        self.config_hash = planner.config_hash
+        self._db = self._open()
+
+    def _open(self) -> sqlite3.Connection:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            db = sqlite3.connect(self.path, timeout=30.0)
+            db.execute("PRAGMA journal_mode=WAL")
+            db.execute(SCHEMA)
+            db.execute("SELECT key, raw, status FROM plans LIMIT 1").fetchall()
+            return db
+        except sqlite3.DatabaseError as exc:
+            raise PlanCacheError(
+                f"{self.path} is not a usable plan cache ({exc}); it was left untouched: "
+                "move it away or delete it to start a new cache"
+            ) from exc
+
+    @property
+    def planner_id(self) -> str:
+        return f"{self.planner.info.name}:{self.planner.config_hash}"
+
+    def key(self, image, task: str) -> str:
+        return f"{self.planner_id}|{task}|{image_hash(image)}"
+
+    def plan(self, image, task: str) -> PlanResult:
+        key = self.key(image, task)
+        row = self._db.execute("SELECT raw, status, error, latency_s FROM plans WHERE key = ?", (key,)).fetchone()
+        if row is not None:
+            self.hits += 1
+            return self._from_row(row)
+        self.calls += 1
+        result = self.planner.plan(image, task)
+        if result.status != "error":  # a timeout or a dead server is retried next time
+            self._store(key, task, image, result)
+        return result
+
+    def _from_row(self, row) -> PlanResult:
+        raw, status, error, latency = row
+        ids = dict(planner_id=self.planner.info.name, config_hash=self.planner.config_hash, latency_s=latency)
+        result = error_result(error, **ids) if status == "error" else result_from_text(raw, **ids)
+        return PlanResult(**{**result.__dict__, "cached": True})
+
+    def _store(self, key, task, image, result: PlanResult) -> None:
+        with self._db:
+            self._db.execute(
+                "INSERT OR IGNORE INTO plans VALUES (?,?,?,?,?,?,?,?,?,?)",
+                (key, self.planner.info.name, self.planner.config_hash, task, image_hash(image), result.raw,
+                 result.status, result.error, result.latency_s, time.strftime("%Y-%m-%dT%H:%M:%S")),
+            )
+
+    def __len__(self) -> int:
+        return self._db.execute("SELECT COUNT(*) FROM plans").fetchone()[0]
+
+    def close(self) -> None:
+        self._db.close()

@@ -1,0 +1,57 @@
+"""What a planner returns: the raw text, what lenient parsing made of it, and its status."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridgelang.plan import Finding, Plan
+from bridgelang.plan_lenient import parse_lenient
+
+STATUSES = ("ok", "degenerate", "error")
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    raw: str
+    plan: Plan | None
+    findings: tuple[Finding, ...]
+    status: str  # "ok", "degenerate" (unusable text) or "error" (no text: timeout, dead server)
+    latency_s: float
+    planner_id: str
+    config_hash: str
+    degenerate: str | None = None
+    error: str | None = None
+    cached: bool = False
+
+    def __post_init__(self):
+        if self.status not in STATUSES:
+            raise ValueError(f"plan status must be one of {', '.join(STATUSES)}, got {self.status!r}")
+
+
+def result_from_text(raw: str, *, planner_id: str, config_hash: str, latency_s: float) -> PlanResult:
+    parsed = parse_lenient(raw)
+    status = "ok" if parsed.plan is not None else "degenerate"
+    return PlanResult(raw, parsed.plan, parsed.findings, status, latency_s, planner_id, config_hash,
+                      degenerate=parsed.degenerate)
+
+
+def error_result(reason: str, *, planner_id: str, config_hash: str, latency_s: float) -> PlanResult:
+    return PlanResult("", None, (), "error", latency_s, planner_id, config_hash, error=reason)
+
+
+def config_hash(config: dict) -> str:
+    """A short stable hash of a planner's configuration (sorted JSON)."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def image_hash(image: np.ndarray | None) -> str:
+    if image is None:
+        return "no-image"
+    arr = np.ascontiguousarray(image)
+    h = hashlib.sha256(f"{arr.shape}|{arr.dtype}|".encode())
+    h.update(arr.tobytes())
+    return h.hexdigest()[:24]

@@ -1,0 +1,86 @@
+"""The plan cache around a stand-in planner (StubPlanner: canned text, counts its calls)."""
+
+import multiprocessing as mp
+
+import numpy as np
+import pytest
+
+from bridgelang.planners import PlannerInfo
+from bridgelang.planners.cache import PlanCache, PlanCacheError
+from bridgelang.planners.result import config_hash, result_from_text
+
+TEXT = ("<objects> bowl:black:1 </objects> <relations> </relations> "
+        "<subgoals> 1:grasp bowl 2:place bowl on plate </subgoals>")
+
+
+class StubPlanner:
+    """A stand-in planner: returns canned text, no model."""
+
+    info = PlannerInfo("stub", "stand-in", needs_image=True)
+
+    def __init__(self, text=TEXT, temperature=0.0):
+        self.text, self.calls = text, 0
+        self.config_hash = config_hash({"text": text, "temperature": temperature})
+
+    def plan(self, image, task):
+        self.calls += 1
+        return result_from_text(self.text, planner_id=self.info.name, config_hash=self.config_hash, latency_s=0.01)
+
+
+IMAGE = np.zeros((8, 8, 3), np.uint8)
+
+
+def test_miss_then_hit(tmp_path):
+    cache = PlanCache(StubPlanner(), tmp_path / "plans.sqlite")
+    first = cache.plan(IMAGE, "put the bowl on the plate")
+    second = cache.plan(IMAGE, "put the bowl on the plate")
+    assert (cache.calls, cache.hits) == (1, 1) and not first.cached and second.cached
+    assert second.plan == first.plan and second.status == "ok"
+    other = IMAGE.copy()
+    other[0, 0, 0] = 1
+    cache.plan(other, "put the bowl on the plate")  # another first frame: another key
+    assert cache.calls == 2 and len(cache) == 2
+
+
+def test_a_changed_config_misses(tmp_path):
+    path = tmp_path / "plans.sqlite"
+    PlanCache(StubPlanner(), path).plan(IMAGE, "t")
+    again = PlanCache(StubPlanner(temperature=0.7), path)
+    again.plan(IMAGE, "t")
+    assert again.calls == 1 and again.hits == 0
+
+
+def test_degenerate_plans_are_cached_with_their_status(tmp_path):
+    cache = PlanCache(StubPlanner(text="<objects> " + "bean : black : 1 " * 40), tmp_path / "p.sqlite")
+    assert cache.plan(IMAGE, "t").status == "degenerate"
+    hit = cache.plan(IMAGE, "t")
+    assert hit.cached and hit.status == "degenerate" and hit.degenerate == "repetition"
+
+
+def test_a_corrupt_store_is_named_and_left_alone(tmp_path):
+    path = tmp_path / "plans.sqlite"
+    path.write_bytes(b"this is not a database" * 100)
+    with pytest.raises(PlanCacheError, match=r"plans.sqlite is not a usable plan cache .* left untouched"):
+        PlanCache(StubPlanner(), path)
+    assert path.read_bytes().startswith(b"this is not a database")
+
+
+def _write(path, start):
+    cache = PlanCache(StubPlanner(), path)
+    for i in range(start, start + 25):
+        cache.plan(IMAGE, f"task {i}")
+
+
+def test_two_processes_write_one_store(tmp_path):
+    path = tmp_path / "plans.sqlite"
+    PlanCache(StubPlanner(), path).close()
+    procs = [mp.get_context("spawn").Process(target=_write, args=(path, s)) for s in (0, 10)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(60)
+    assert all(p.exitcode == 0 for p in procs)
+    cache = PlanCache(StubPlanner(), path)
+    assert len(cache) == 35  # tasks 0..34, the overlap 10..24 stored once
+    cache.plan(IMAGE, "task 20")
+    assert cache.hits == 1 and cache.calls == 0
