@@ -12,7 +12,6 @@ ended in an error (recorded with its reason), and errors when the harness itself
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import pytest

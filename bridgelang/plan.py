@@ -13,7 +13,6 @@ never raises. ``PlanError`` is the only exception bad text ever produces.
 from __future__ import annotations
 
 import re
-import unicodedata
 from dataclasses import dataclass, field
 
 SECTIONS = ("objects", "relations", "subgoals")

@@ -13,7 +13,7 @@ import logging
 
 import numpy as np
 
-from bridgelang.policies.scripted.motion import FINGERTIP_BELOW_EEF
+from bridgelang.policies.scripted.motion import FINGERTIP_BELOW_EEF, rot_z
 
 log = logging.getLogger("bridgelang.scripted")
 RIM_KINDS = ("bowl", "mug", "ramekin", "cup")
@@ -74,8 +74,7 @@ def top_grasp(scene, name: str) -> Grasp:
         width = narrow / max(np.cos(turn), 1e-6)
         if turn and (width > min(MAX_PINCH, wide)):
             continue
-        c = rot_z2(turn) @ closing[:2]
-        closing_t = np.array([c[0], c[1], 0.0])
+        closing_t = rot_z(turn) @ closing
         for shift in (0.0, 0.015, -0.015, 0.03, -0.03):
             if abs(shift) > slack:
                 continue
@@ -84,11 +83,6 @@ def top_grasp(scene, name: str) -> Grasp:
             options.append((round(blocked, 6), abs(turn) + abs(shift), point, closing_t))
     _, _, point, closing = min(options, key=lambda o: (o[0], o[1]))
     return Grasp(point, yaw_closing_along(closing), "top")
-
-
-def rot_z2(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s], [s, c]])
 
 
 def _flat(v: np.ndarray) -> np.ndarray:

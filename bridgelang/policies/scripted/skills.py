@@ -47,9 +47,9 @@ def pick(scene, hand: Hand, name: str):
         above = grasp.pos + np.array([0.0, 0.0, APPROACH_HEIGHT])
         travel = max(above[2], hand_travel_height(scene, scene.eef_pos(), above))
         if scene.eef_pos()[2] < travel - 0.03:  # rise before travelling sideways
-            yield from m.move(scene, _over(scene, scene.eef_pos(), travel), rot, m.OPEN, tol=0.03, gain=1.5, max_steps=20)
+            yield from m.move(scene, _over(scene.eef_pos(), travel), rot, m.OPEN, tol=0.03, gain=1.5, max_steps=20)
         if travel > above[2] + 0.03:  # something tall on the way: cross above it, then descend
-            yield from m.move(scene, _over(scene, above, travel), rot, m.OPEN, tol=0.03, gain=1.5, max_steps=50)
+            yield from m.move(scene, _over(above, travel), rot, m.OPEN, tol=0.03, gain=1.5, max_steps=50)
         yield from m.move(scene, above, rot, m.OPEN, tol=0.015, gain=1.5, max_steps=50)
         reached = yield from m.move(scene, grasp.pos, rot, m.OPEN, tol=0.008, speed=0.6, max_steps=25)
         log.debug("descend to %s reached=%s eef %s", np.round(grasp.pos, 3), reached, np.round(scene.eef_pos(), 3))
@@ -67,7 +67,7 @@ def pick(scene, hand: Hand, name: str):
     return False
 
 
-def _over(scene, xy, z: float) -> np.ndarray:
+def _over(xy, z: float) -> np.ndarray:
     return np.array([xy[0], xy[1], z])
 
 
@@ -116,11 +116,11 @@ def place(scene, hand: Hand, target_xy, surface_z: float, *, inside: bool = Fals
     here = scene.eef_pos()
     z = max(carry_height(scene, name, here, goal_xy), here[2])
     if z > here[2] + 0.03:
-        yield from m.move(scene, _over(scene, here, z), rot, m.CLOSE, tol=0.03, gain=1.5, max_steps=30)
-    yield from m.move(scene, _over(scene, goal_xy, z), rot, m.CLOSE, tol=0.015, gain=1.5, max_steps=60)
+        yield from m.move(scene, _over(here, z), rot, m.CLOSE, tol=0.03, gain=1.5, max_steps=30)
+    yield from m.move(scene, _over(goal_xy, z), rot, m.CLOSE, tol=0.015, gain=1.5, max_steps=60)
     below = scene.eef_pos()[2] - scene.box(name).lo[2]
     release_z = surface_z + release_gap + below
-    yield from m.move(scene, _over(scene, goal_xy, release_z), rot, m.CLOSE, tol=0.01, speed=0.5, max_steps=40)
+    yield from m.move(scene, _over(goal_xy, release_z), rot, m.CLOSE, tol=0.01, speed=0.5, max_steps=40)
     log.debug("place %s at %s surface %.3f: object now %s", name, np.round(target_xy, 3), surface_z,
               np.round(scene.pos(name), 3))
     yield from m.hold(scene, rot, m.OPEN, OPEN_STEPS)
