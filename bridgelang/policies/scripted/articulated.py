@@ -145,21 +145,36 @@ def turn_knob(scene, fixture: str, on: bool = True):
         yield from m.move(scene, grasp + [0, 0, 0.08], m.down(yaw), m.OPEN, tol=0.015, gain=1.5, max_steps=50)
         yield from m.move(scene, grasp, m.down(yaw), m.OPEN, tol=0.006, speed=0.5, max_steps=25)
         yield from m.hold(scene, m.down(yaw), m.CLOSE, 8)
-        yield from _twist(scene, joint, grasp, yaw, on)
+        twisted = yield from _twist(scene, joint, grasp, yaw, on)
         yield from m.hold(scene, m.eef_now(scene), m.OPEN, 5)
         yield from m.move(scene, scene.eef_pos() + np.array([0.0, 0.0, 0.08]), m.eef_now(scene), m.OPEN, tol=0.03, max_steps=10)
+        yield from _unwind(scene, twisted, yaw)
         log.debug("knob %s: q %.3f", joint, scene.joint(joint))
     return scene.joint(joint) >= KNOB_ON_Q if on else scene.joint(joint) <= 0.05
 
 
 def _twist(scene, joint: str, grasp, yaw: float, on: bool):
-    """Ramp the wrist yaw, reversing once if the knob turns the wrong way."""
+    """Ramp the wrist yaw, reversing once if the knob turns the wrong way; return the hand's
+    actual yaw, unwrapped (it can be more than a half turn from where it started)."""
     direction, start = 1.0, scene.joint(joint)
+    actual = yaw
     for step in range(30):
         q = scene.joint(joint)
         if (on and q >= KNOB_ON_Q + 0.2) or (not on and q <= 0.02):
-            return
+            break
         if step == 6 and ((q - start) * (1 if on else -1)) < 0.02:
             direction = -direction
         yaw += direction * YAW_RATE
         yield m.action(scene, grasp, m.down(yaw), m.CLOSE)
+        actual += m.wrap(m.hand_yaw(scene) - actual)
+    return actual
+
+
+def _unwind(scene, actual: float, home: float, rate: float = 0.3):
+    """Turn the wrist back the way it came: asked for in one go, the shortest rotation to the
+    next grasp can run the last wrist joint into its limit and stall the arm (libero_10 t02)."""
+    pos = scene.eef_pos()
+    while abs(actual - home) > rate:
+        actual -= rate * np.sign(actual - home)
+        yield m.action(scene, pos, m.down(actual), m.OPEN)
+    yield from m.move(scene, pos, m.down(home), m.OPEN, tol=0.03, max_steps=10)

@@ -16,7 +16,7 @@ import numpy as np
 from bridgelang.policies.scripted.motion import FINGERTIP_BELOW_EEF, rot_z
 
 log = logging.getLogger("bridgelang.scripted")
-RIM_KINDS = ("bowl", "mug", "ramekin", "cup")
+RIM_KINDS = ("bowl", "mug", "ramekin", "cup", "plate")
 RIM_WALL_INSET = 0.008  # m: from the outer edge to the middle of a bowl's wall
 RIM_DEPTH = 0.018  # m: how far below the rim top the fingers pinch
 TOP_DEPTH = 0.03  # m: how far below a box's top the fingers pinch
@@ -171,5 +171,6 @@ def rim_grasp(scene, name: str, attempt: int = 0) -> Grasp:
     log.debug("rim options for %s: %s", name, [(round(o[0], 3), np.round(o[1], 3).tolist()) for o in options])
     _, point, radial = options[attempt % len(options)]
     pos = point.copy()
-    pos[2] -= RIM_DEPTH
+    # a plate's rim is lower than the pinch depth: the fingertips stop just above the table
+    pos[2] = max(pos[2] - RIM_DEPTH, scene.box(name).lo[2] + FINGERTIP_BELOW_EEF + FLOOR_CLEARANCE)
     return Grasp(pos, yaw_closing_along(radial), "rim")

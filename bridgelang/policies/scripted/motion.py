@@ -58,6 +58,16 @@ def down(yaw: float = 0.0) -> np.ndarray:
     return rot_z(yaw) @ DOWN
 
 
+def hand_yaw(scene) -> float:
+    """The yaw of a pointing-down hand: ``eef_rotation = rot_z(yaw) @ DOWN``."""
+    r = scene.eef_rotation() @ DOWN.T
+    return float(np.arctan2(r[1, 0], r[0, 0]))
+
+
+def wrap(angle: float) -> float:
+    return float((angle + np.pi) % (2 * np.pi) - np.pi)
+
+
 def grasp_yaw(yaw: float) -> float:
     """A parallel gripper is symmetric under a half turn: use the equivalent yaw in
     [-pi/2, pi/2], around the start pose, where the wrist's last joint has room either way."""

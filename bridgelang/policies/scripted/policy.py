@@ -12,6 +12,7 @@ import numpy as np
 from bridgelang.policies import PolicyInfo
 from bridgelang.policies.scripted import articulated as art
 from bridgelang.policies.scripted import motion as m
+from bridgelang.policies.scripted import push
 from bridgelang.policies.scripted import skills as sk
 from bridgelang.policies.scripted.grounding import GroundingError, candidates, ground_object
 from bridgelang.policies.scripted.language import LanguageError, Skill, compile_instruction, split_instruction
@@ -105,6 +106,10 @@ class ScriptedPolicy:
             fixture = ground_object(scene, skill.obj or "stove")
             memory["target"] = skill.obj
             yield from art.turn_knob(scene, fixture, on=skill.verb == "turn_on")
+        elif skill.verb == "push":
+            name = _object(scene, skill.obj, skill.qualifier, memory)
+            memory["last"] = name
+            yield from push.push(scene, hand, name, skill.relation, skill.target or "")
         else:  # a skill this policy cannot do fails the episode; it is not a harness error
             self.unsupported.append(skill.verb)
 
