@@ -27,8 +27,12 @@ RUN_ID_KEY = "bridgelang_run_id"
 def pytest_addoption(parser):
     g = parser.getgroup("bridgelang", "bridgelang benchmark")
     g.addoption("--policy", default="scripted", help="policy backend name (default: scripted)")
-    g.addoption("--planner", default="none", help="planner backend name (default: none)")
-    g.addoption("--modes", default="none", help="fusion modes, comma-separated, or 'all'")
+    g.addoption("--planner", default="scene", help="planner backend name (default: scene, oracle perception)")
+    g.addoption("--planner-option", action="append", default=[], metavar="KEY=VALUE",
+                help="planner option, repeatable, e.g. model_path=/models/qwen (hf) or base_url=... (openai)")
+    g.addoption("--plan-cache", default="reports/plan_cache.sqlite",
+                help="SQLite plan cache shared by runs (default: reports/plan_cache.sqlite); 'off' disables it")
+    g.addoption("--modes", default="none,cleaned", help="fusion modes, comma-separated, or 'all' (default: none,cleaned)")
     g.addoption("--episodes", type=int, default=DEFAULT_EPISODES, help="init states 0..N-1 (default 5)")
     g.addoption("--init-states", default="", help="explicit init states, e.g. 0,3,7 (overrides --episodes)")
     g.addoption("--seeds", default=str(DEFAULT_SEED), help="seeds, e.g. 7,8,9 (default 7)")
@@ -46,10 +50,21 @@ def _bench_config(config) -> BenchConfig:
                 suites=o("--suites"), modes=o("--modes"), episodes=o("--episodes"),
                 init_states=o("--init-states"), seeds=o("--seeds"), policy=o("--policy"),
                 planner=o("--planner"), protocol=o("--protocol"),
+                planner_options=planner_options(o("--planner-option")),
             )
         except (UnknownNameError, ValueError) as exc:
             raise pytest.UsageError(str(exc)) from None
     return config._bridgelang_bench
+
+
+def planner_options(pairs: list[str]) -> dict:
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--planner-option expects KEY=VALUE, got {pair!r}")
+        out[key.strip()] = value
+    return out
 
 
 def _is_worker(config) -> bool:
@@ -90,8 +105,9 @@ def pytest_collection_modifyitems(config, items):
 def bench_session(pytestconfig):
     from bridgelang.session import BenchSession
 
+    cache = pytestconfig.getoption("--plan-cache")
     session = BenchSession(_bench_config(pytestconfig), pytestconfig._bridgelang_run_id,
-                           Path(pytestconfig.getoption("--reports-dir")))
+                           Path(pytestconfig.getoption("--reports-dir")), None if cache == "off" else Path(cache))
     yield session
     session.close()
 
@@ -110,4 +126,7 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     tr.write_line(summary.labels(records))
     tr.write_line(summary.suite_mode_table(records))
     tr.write_line(summary.timing_line(records))
+    plan_line = summary.planner_line(records)
+    if plan_line:
+        tr.write_line(plan_line)
     tr.write_line(f"records: {path} ({len(records)} episodes); versions: {json.dumps(records[0]['versions'])}")

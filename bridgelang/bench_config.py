@@ -6,7 +6,7 @@ collection with the list of valid names, before any simulator starts.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 from bridgelang.envs.protocol import get_protocol
 from bridgelang.envs.suites import MAIN_SUITES, N_INIT_STATES, check_suite
@@ -38,12 +38,13 @@ class Case:
 @dataclass(frozen=True)
 class BenchConfig:
     suites: tuple[str, ...] = MAIN_SUITES
-    modes: tuple[str, ...] = ("none",)
+    modes: tuple[str, ...] = ("none", "cleaned")
     init_states: tuple[int, ...] = tuple(range(DEFAULT_EPISODES))
     seeds: tuple[int, ...] = (DEFAULT_SEED,)
     policy: str = "scripted"
-    planner: str = "none"
+    planner: str = "scene"
     protocol: str = "openvla"
+    planner_options: dict = field(default_factory=dict)  # e.g. {"model_path": ...} for hf
 
     def __post_init__(self):
         for suite in self.suites:
@@ -64,7 +65,8 @@ class BenchConfig:
             raise ValueError("at least one seed is needed")
 
     @classmethod
-    def from_options(cls, *, suites, modes, episodes, init_states, seeds, policy, planner, protocol):
+    def from_options(cls, *, suites, modes, episodes, init_states, seeds, policy, planner, protocol,
+                     planner_options=None):
         if init_states:
             states = tuple(_ints(init_states, "--init-states"))
         else:
@@ -79,6 +81,7 @@ class BenchConfig:
             policy=policy,
             planner=planner,
             protocol=protocol,
+            planner_options=dict(planner_options or {}),
         )
 
     def cases(self, n_tasks) -> list[Case]:

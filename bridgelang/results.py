@@ -63,6 +63,14 @@ class EpisodeRecord:
     status: str = "ok"  # "ok" or "error"
     error: str | None = None
     plan_s: float = 0.0
+    # the plan (issue 4): None when the mode needs none
+    plan_status: str | None = None  # "ok", "degenerate" or "error"
+    plan_raw: str | None = None
+    plan_cleaned: str | None = None
+    plan_findings: list = field(default_factory=list)  # finding codes
+    plan_cached: bool | None = None
+    plan_error: str | None = None
+    plan_fallback: bool = False  # the plan was unusable: the policy got the task alone
     policy_s: float = 0.0
     sim_s: float = 0.0
     wall_s: float = 0.0

@@ -30,26 +30,33 @@ class Timer:
         self.total += time.perf_counter() - self._t
 
 
-def run_episode(env, policy, record: EpisodeRecord, protocol: Protocol) -> EpisodeRecord:
-    """Play ``record``'s (task, init state) with ``policy`` and fill in the outcome fields."""
+def run_episode(env, policy, record: EpisodeRecord, protocol: Protocol, instruct=None) -> EpisodeRecord:
+    """Play ``record``'s (task, init state) with ``policy`` and fill in the outcome fields.
+
+    ``instruct(env, record)``, when given, runs once on the settled first frame, before the
+    first action: it plans, fills the record's plan fields and sets ``record.instruction``.
+    """
     record.started_at = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     start = time.perf_counter()
-    sim, pol = Timer(), Timer()
+    sim, pol, plan = Timer(), Timer(), Timer()
     try:
-        _play(env, policy, record, protocol, sim, pol)
+        _play(env, policy, record, protocol, sim, pol, plan, instruct)
     except Exception as exc:  # noqa: BLE001 - any failure is recorded, the run goes on
         record.status = "error"
         record.error = f"{type(exc).__name__}: {exc}\n{_short_traceback()}"
-    record.sim_s, record.policy_s = sim.total, pol.total
+    record.sim_s, record.policy_s, record.plan_s = sim.total, pol.total, plan.total
     record.wall_s = time.perf_counter() - start
     return record
 
 
-def _play(env, policy, record, protocol, sim: Timer, pol: Timer) -> None:
+def _play(env, policy, record, protocol, sim: Timer, pol: Timer, plan: Timer, instruct) -> None:
     with sim:
         env.reset(record.init_state)
         for _ in range(protocol.settle_steps):  # objects start ~7 cm up; let them land
             env.step(SETTLE_ACTION)
+    if instruct is not None:
+        with plan:
+            instruct(env, record)
     privileged = policy.info.privileged
     with pol:
         policy.reset(record.instruction, record.seed)

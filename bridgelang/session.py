@@ -11,8 +11,9 @@ from pathlib import Path
 from bridgelang.bench_config import BenchConfig, Case
 from bridgelang.envs.protocol import get_protocol
 from bridgelang.envs.suites import get_task
-from bridgelang.fuse import fuse
+from bridgelang.instruct import Instructor
 from bridgelang.planners import PLANNERS
+from bridgelang.planners.cache import PlanCache
 from bridgelang.policies import POLICIES
 from bridgelang.results import EpisodeRecord, append_jsonl
 from bridgelang.rollout import run_episode
@@ -46,19 +47,22 @@ class EnvPool:
 
 
 class BenchSession:
-    def __init__(self, config: BenchConfig, run_id: str, reports_dir: Path):
+    def __init__(self, config: BenchConfig, run_id: str, reports_dir: Path, plan_cache: Path | None = None):
         self.config, self.run_id = config, run_id
         self.records_path = Path(reports_dir) / run_id / "episodes.jsonl"
         self.protocol = get_protocol(config.protocol)
         self.policy = POLICIES.build(config.policy)
-        self.planner = PLANNERS.build(config.planner)
-        self.envs = EnvPool(self.policy.info.needs_cameras, self.protocol.camera_size, self.protocol.env_seed)
+        planner = PLANNERS.build(config.planner, **config.planner_options)
+        # plans are made once per (planner config, task, first frame) and reused across modes and runs
+        self.planner = PlanCache(planner, plan_cache) if plan_cache and config.planner != "none" else planner
+        cameras = self.policy.info.needs_cameras or self.planner.info.needs_image
+        self.envs = EnvPool(cameras, self.protocol.camera_size, self.protocol.env_seed)
 
     def run(self, case: Case) -> EpisodeRecord:
         task = get_task(case.suite, case.task_id)
         env = self.envs.get(task)
         record = self.new_record(case, task)
-        run_episode(env, self.policy, record, self.protocol)
+        run_episode(env, self.policy, record, self.protocol, Instructor(self.planner, case.mode))
         if record.status != "ok":
             self.envs.discard()
         append_jsonl(self.records_path, record.to_json())
@@ -78,10 +82,12 @@ class BenchSession:
             policy_kind=info.kind,
             planner=pinfo.name,
             planner_kind=pinfo.kind,
-            instruction=fuse(task.language, case.mode),
+            instruction=task.language,  # the Instructor fuses the plan in on the first frame
             protocol=self.protocol.name,
             max_steps=self.protocol.max_steps_for(case.suite),
         )
 
     def close(self) -> None:
         self.envs.close()
+        if isinstance(self.planner, PlanCache):
+            self.planner.close()

@@ -65,3 +65,22 @@ def per_task_markdown(records: list[dict]) -> str:
              f"{100 * r['rate']:.0f}%", r["errors"], r["task"]] for r in per_task_rows(records)]
     return tabulate(rows, headers=["suite", "task", "mode", "successes/trials", "rate", "errors", "instruction"],
                     tablefmt="github")
+
+
+def planner_line(records: list[dict]) -> str | None:
+    """Planner calls made vs. served from the cache, plan statuses, and the plan's share of time."""
+    planned = [r for r in records if r.get("plan_status") is not None]
+    if not planned:
+        return None
+    calls = sum(1 for r in planned if not r.get("plan_cached"))
+    statuses = defaultdict(int)
+    for r in planned:
+        statuses[r["plan_status"]] += 1
+    fallback = sum(1 for r in planned if r.get("plan_fallback"))
+    made = [r for r in planned if not r.get("plan_cached")]
+    latency = sum(r["plan_s"] for r in made) / len(made) if made else 0.0
+    share = sum(r["plan_s"] for r in planned) / max(sum(r["wall_s"] for r in planned), 1e-9)
+    status_text = ", ".join(f"{k} {v}" for k, v in sorted(statuses.items()))
+    return (f"planner: {calls} calls made, {len(planned) - calls} plans from the cache; plan status: {status_text}; "
+            f"{fallback} fell back to the task alone; plan latency {latency:.3f} s per call made, "
+            f"{100 * share:.1f}% of planned episodes' time")

@@ -62,4 +62,4 @@ def test_plan_modes_need_a_planner():
     with pytest.raises(UnknownNameError, match="fusion mode 'clean'; did you mean 'cleaned'"):
         check_modes("none,clean")
     with pytest.raises(ValueError, match="cleaned need a plan, and --planner none makes none"):
-        BenchConfig(modes=("none", "cleaned"))
+        BenchConfig(modes=("none", "cleaned"), planner="none")

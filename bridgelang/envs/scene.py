@@ -43,6 +43,14 @@ class SceneView:
         self._body_id = dict(inner.obj_body_id)
         self._geoms = {name: self._subtree_geoms(bid) for name, bid in self._body_id.items()}
 
+    def state_hash(self) -> str:
+        """Identifies this moment of the simulation: what a frame hash is for image planners.
+        Rounded so that float noise far below a millimetre does not split the cache."""
+        import hashlib
+
+        qpos = np.round(np.asarray(self._data.qpos, dtype=np.float64), 5) + 0.0  # no -0.0
+        return hashlib.sha256(qpos.tobytes()).hexdigest()[:24]
+
     # -- names -------------------------------------------------------------------------------
     def category(self, name: str) -> str:
         return {**self.fixtures, **self.objects}[name]

@@ -1,8 +1,13 @@
 """Planners: write the three-part plan text once per episode, before the first action.
 
-Only the ``none`` planner is registered so far: it makes no plan, so the bench runs mode
-``none`` alone. ``PlanResult`` and the ``PlanCache`` wrapper are in place for the backends to
-come. Backends are chosen by name from ``PLANNERS``.
+``plan(first frame, task, scene=None) -> PlanResult``. Backends are chosen by name from
+``PLANNERS``; the plan cache (``bridgelang.planners.cache``) wraps any of them.
+
+- ``none``: no plan; the policy gets the task alone.
+- ``scene``: the embedded default, oracle perception (privileged object poses, never the goal).
+- ``hf``: a Qwen2.5-VL (or any image-text-to-text) model in transformers, from a local path.
+- ``openai``: an OpenAI-compatible Chat Completions server (vLLM, SGLang, ``bridgelang
+  serve-planner``), the first frame sent as a data URL.
 """
 
 from __future__ import annotations
@@ -20,16 +25,21 @@ class PlannerInfo:
     name: str
     kind: str  # "none", "oracle-perception", "vlm"
     needs_image: bool
+    privileged: bool = False  # reads the simulator's scene: only oracle planners may
     description: str = ""
 
 
 class Planner(Protocol):
-    """``plan(first frame, task) -> PlanResult`` (bridgelang.planners.result), once per episode."""
+    """``plan(first frame, task, scene) -> PlanResult`` (bridgelang.planners.result), once per episode.
+
+    ``scene`` is the read-only privileged view; only planners whose ``info.privileged`` is set
+    (labelled oracle) receive it.
+    """
 
     info: PlannerInfo
     config_hash: str  # part of the plan cache key: change the config, and cached plans miss
 
-    def plan(self, image: np.ndarray | None, task: str): ...
+    def plan(self, image: np.ndarray | None, task: str, scene=None): ...
 
 
 class NoPlanner:
@@ -38,9 +48,12 @@ class NoPlanner:
     info = PlannerInfo("none", "none", needs_image=False, description="no planner")
     config_hash = "none"
 
-    def plan(self, image, task):
+    def plan(self, image, task, scene=None):
         return None
 
 
 PLANNERS = Registry("planner")
 PLANNERS.register("none", NoPlanner)
+PLANNERS.register("scene", "bridgelang.planners.scene:ScenePlanner")
+PLANNERS.register("hf", "bridgelang.planners.hf:HFPlanner")
+PLANNERS.register("openai", "bridgelang.planners.openai_chat:OpenAIPlanner")

@@ -1,6 +1,7 @@
 """A plan cache that wraps any planner: plans are made once and stored in SQLite.
 
-The key is (planner id + config hash, task, hash of the first frame). A hit re-parses the
+The key is (planner id + config hash, task, hash of the first frame; for a planner that reads
+the privileged scene instead of pixels, the hash of the simulator state at that frame). A hit re-parses the
 stored raw text, so findings always come from the current parser. A corrupt or foreign file is
 an error that names it; nothing is deleted. Writers from several processes (xdist workers) are
 safe: SQLite serialises them, and a key written twice keeps its first plan.
@@ -17,6 +18,14 @@ from bridgelang.planners.result import PlanResult, error_result, image_hash, res
 SCHEMA = """CREATE TABLE IF NOT EXISTS plans (
     key TEXT PRIMARY KEY, planner_id TEXT, config_hash TEXT, task TEXT, image_hash TEXT,
     raw TEXT, status TEXT, error TEXT, latency_s REAL, created_at TEXT)"""
+
+
+def frame_key(image, scene=None) -> str:
+    """The first frame's hash; for a planner that reads no image (``scene``), the hash of the
+    simulator state at that frame, so each init state still gets its own plan."""
+    if image is None and scene is not None:
+        return f"state:{scene.state_hash()}"
+    return image_hash(image)
 
 
 class PlanCacheError(RuntimeError):
@@ -51,19 +60,19 @@ class PlanCache:
     def planner_id(self) -> str:
         return f"{self.planner.info.name}:{self.planner.config_hash}"
 
-    def key(self, image, task: str) -> str:
-        return f"{self.planner_id}|{task}|{image_hash(image)}"
+    def key(self, image, task: str, scene=None) -> str:
+        return f"{self.planner_id}|{task}|{frame_key(image, scene)}"
 
-    def plan(self, image, task: str) -> PlanResult:
-        key = self.key(image, task)
+    def plan(self, image, task: str, scene=None) -> PlanResult:
+        key = self.key(image, task, scene)
         row = self._db.execute("SELECT raw, status, error, latency_s FROM plans WHERE key = ?", (key,)).fetchone()
         if row is not None:
             self.hits += 1
             return self._from_row(row)
         self.calls += 1
-        result = self.planner.plan(image, task)
+        result = self.planner.plan(image, task, scene) if scene is not None else self.planner.plan(image, task)
         if result.status != "error":  # a timeout or a dead server is retried next time
-            self._store(key, task, image, result)
+            self._store(key, task, frame_key(image, scene), result)
         return result
 
     def _from_row(self, row) -> PlanResult:
@@ -72,11 +81,11 @@ class PlanCache:
         result = error_result(error, **ids) if status == "error" else result_from_text(raw, **ids)
         return PlanResult(**{**result.__dict__, "cached": True})
 
-    def _store(self, key, task, image, result: PlanResult) -> None:
+    def _store(self, key, task, frame: str, result: PlanResult) -> None:
         with self._db:
             self._db.execute(
                 "INSERT OR IGNORE INTO plans VALUES (?,?,?,?,?,?,?,?,?,?)",
-                (key, self.planner.info.name, self.planner.config_hash, task, image_hash(image), result.raw,
+                (key, self.planner.info.name, self.planner.config_hash, task, frame, result.raw,
                  result.status, result.error, result.latency_s, time.strftime("%Y-%m-%dT%H:%M:%S")),
             )
 

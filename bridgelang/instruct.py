@@ -1,0 +1,34 @@
+"""From the first frame to the policy's instruction: plan once, clean, fuse for the mode.
+
+A planner error or a degenerate plan never silently becomes mode ``none``: the record keeps
+the plan's status and findings, the policy gets the task alone, and ``plan_fallback`` says so.
+"""
+
+from __future__ import annotations
+
+from bridgelang.clean import clean_plan
+from bridgelang.fuse import fuse
+
+FIRST_FRAME_CAMERA = "agentview"
+
+
+class Instructor:
+    def __init__(self, planner, mode: str):
+        self.planner, self.mode = planner, mode
+
+    def __call__(self, env, record) -> None:
+        record.instruction = record.task
+        if self.mode == "none":
+            return
+        info = self.planner.info
+        image = env.observation(record.task, privileged=False).images.get(FIRST_FRAME_CAMERA) if info.needs_image else None
+        scene = env.scene if info.privileged else None  # only oracle planners see the simulator
+        result = self.planner.plan(image, record.task, scene)
+        record.plan_status, record.plan_raw = result.status, result.raw
+        record.plan_findings = [f.code for f in result.findings]
+        record.plan_cached, record.plan_error = result.cached, result.error or result.degenerate
+        if result.plan is None:
+            record.plan_fallback = True
+            return
+        record.plan_cleaned = clean_plan(result.plan)
+        record.instruction = fuse(record.task, self.mode, result.plan, init_state=record.init_state, seed=record.seed)
