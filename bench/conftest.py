@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from bridgelang.bench_config import DEFAULT_EPISODES, DEFAULT_SEED, BenchConfig
+from bridgelang.bench_config import DEFAULT_EPISODES, DEFAULT_SEED, BenchConfig, planner_options
 from bridgelang.envs.suites import MAIN_SUITES, tasks
 from bridgelang.registry import UnknownNameError
 from bridgelang.results import git_commit, new_run_id, read_records, versions
@@ -55,16 +55,6 @@ def _bench_config(config) -> BenchConfig:
         except (UnknownNameError, ValueError) as exc:
             raise pytest.UsageError(str(exc)) from None
     return config._bridgelang_bench
-
-
-def planner_options(pairs: list[str]) -> dict:
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"--planner-option expects KEY=VALUE, got {pair!r}")
-        out[key.strip()] = value
-    return out
 
 
 def _is_worker(config) -> bool:

@@ -104,3 +104,14 @@ def _ints(text: str, option: str) -> list[int]:
         return [int(x) for x in str(text).split(",") if x.strip()]
     except ValueError:
         raise ValueError(f"{option} takes comma-separated integers, got {text!r}") from None
+
+
+def planner_options(pairs: list[str]) -> dict:
+    """``["model_path=/m", "dtype=bfloat16"]`` -> {"model_path": "/m", "dtype": "bfloat16"}."""
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--planner-option expects KEY=VALUE, got {pair!r}")
+        out[key.strip()] = value
+    return out

@@ -1,7 +1,7 @@
 """The ``bridgelang`` command. The bench itself stays plain pytest (``pytest bench``).
 
-Subcommands now: ``tasks`` (the catalog), ``versions``, ``summary RUN``, ``table RUN --out F``. Later issues add
-``plan``, ``report``, ``gate``, ``serve-policy``, ``merge``, ``dataset`` and ``train``.
+Subcommands: ``tasks`` (the catalog), ``versions``, ``summary RUN``, ``table RUN --out F``, ``plan`` (pre-generate a
+suite's plans into the cache; resumable) and ``serve-planner`` (a planner behind an OpenAI-compatible route).
 """
 
 from __future__ import annotations
@@ -66,6 +66,61 @@ def _table(args) -> int:
     return 0
 
 
+def _build_planner(args):
+    from bridgelang.bench_config import planner_options
+    from bridgelang.planners import PLANNERS
+
+    return PLANNERS.build(PLANNERS.check(args.planner), **planner_options(args.planner_option))
+
+
+def _plan(args) -> int:
+    """Plan every (task, init state) of a suite once into the cache; a rerun only fills gaps."""
+    from tqdm import tqdm
+
+    from bridgelang.envs.protocol import SETTLE_ACTION, get_protocol
+    from bridgelang.envs.suites import check_suite, tasks
+    from bridgelang.instruct import FIRST_FRAME_CAMERA
+    from bridgelang.planners.cache import PlanCache
+
+    suite = check_suite(args.suite)
+    if not 1 <= args.episodes <= 50:
+        raise ValueError(f"--episodes must be 1..50, got {args.episodes}")
+    cache = PlanCache(_build_planner(args), Path(args.cache))
+    protocol, info = get_protocol(args.protocol), cache.info
+    statuses: dict[str, int] = {}
+    from bridgelang.envs.libero_env import LiberoEnv
+
+    with tqdm(total=len(tasks(suite)) * args.episodes, desc=f"plans {suite}", unit="plan") as bar:
+        for task in tasks(suite):
+            with LiberoEnv(task, cameras=info.needs_image, camera_size=protocol.camera_size) as env:
+                for init in range(args.episodes):
+                    env.reset(init)
+                    for _ in range(protocol.settle_steps):
+                        env.step(SETTLE_ACTION)
+                    image = env.observation(task.language, privileged=False).images.get(FIRST_FRAME_CAMERA)
+                    result = cache.plan(image, task.language, env.scene if info.privileged else None)
+                    statuses[result.status] = statuses.get(result.status, 0) + 1
+                    bar.update(1)
+    print(f"{cache.calls} planner calls made, {cache.hits} plans already cached; statuses {statuses}; cache {args.cache} "
+          f"({len(cache)} plans)")
+    cache.close()
+    return 0
+
+
+def _serve_planner(args) -> int:
+    from bridgelang.serve import serve
+
+    planner = _build_planner(args)
+    print(f"serving planner {planner.info.name} ({planner.info.kind}) on http://{args.host}:{args.port}/v1", flush=True)
+    serve(planner, args.host, args.port, args.model_name)
+    return 0
+
+
+def _planner_args(p) -> None:
+    p.add_argument("--planner", default="scene", help="planner backend name (default: scene)")
+    p.add_argument("--planner-option", action="append", default=[], metavar="KEY=VALUE", help="planner option, repeatable")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="bridgelang", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -82,6 +137,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output path without suffix, e.g. baselines/scripted-none")
     p.add_argument("--commit", help="the commit the run's code was at, if run.json does not record it")
     p.set_defaults(func=_table)
+    p = sub.add_parser("plan", help="pre-generate a suite's plans into the plan cache (resumable)")
+    p.add_argument("--suite", required=True)
+    p.add_argument("--episodes", type=int, default=50, help="init states 0..N-1 (default 50)")
+    p.add_argument("--cache", default="reports/plan_cache.sqlite", help="the bench's plan cache")
+    p.add_argument("--protocol", default="openvla")
+    _planner_args(p)
+    p.set_defaults(func=_plan)
+    p = sub.add_parser("serve-planner", help="serve a planner on an OpenAI-compatible /v1/chat/completions route")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--model-name", default="planner", help="the model id the server reports")
+    _planner_args(p)
+    p.set_defaults(func=_serve_planner)
     return parser
 
 

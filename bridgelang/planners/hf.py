@@ -1,0 +1,151 @@
+"""``hf``: Qwen2.5-VL, or any image-text-to-text model in transformers, from a local path.
+
+The shared prompt goes in through the model's chat template; decoding is greedy with
+``max_new_tokens``; a repetition guard stops a loop early and the result is marked
+degenerate. Without torchvision the stock Qwen2.5-VL processor refuses to load (it demands a
+video processor), so an image-only variant is used.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bridgelang.planners import PlannerInfo
+from bridgelang.planners.result import PlanResult, config_hash, error_result, result_from_text
+from bridgelang.plan_lenient import find_repetition
+from bridgelang.prompt import DEFAULT_PROMPT, PlannerPrompt
+
+DTYPES = ("float32", "bfloat16", "float16", "auto")
+GUARD_EVERY = 8  # tokens between repetition checks
+
+
+class MissingExtraError(ImportError):
+    """A backend's packages are not installed; the message says which pip install fixes it."""
+
+
+def _require(module: str, extra: str = "hf"):
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise MissingExtraError(
+            f"the hf planner needs {module!r} ({exc}); install it with: pip install -e '.[{extra}]'"
+        ) from exc
+
+
+def _processor_class():
+    from transformers import Qwen2_5_VLProcessor
+
+    class ImageOnlyQwenProcessor(Qwen2_5_VLProcessor):
+        """Qwen2.5-VL's processor without a video processor: images and text only.
+
+        transformers reads a processor's parts off its ``__init__`` signature, so leaving
+        ``video_processor`` out of it is what makes loading and saving skip the video half.
+        """
+
+        def __init__(self, image_processor=None, tokenizer=None, chat_template=None, **kwargs):
+            super().__init__(image_processor, tokenizer, None, chat_template=chat_template, **kwargs)
+
+    return ImageOnlyQwenProcessor
+
+
+def __getattr__(name):  # ``ImageOnlyQwenProcessor`` is built on first use: transformers is heavy
+    if name == "ImageOnlyQwenProcessor":
+        return _processor_class()
+    raise AttributeError(name)
+
+
+def load_processor(path: Path):
+    from transformers import AutoProcessor
+
+    try:
+        import torchvision  # noqa: F401  - the stock processor needs it for its video half
+    except ImportError:
+        cls = _processor_class()
+        return cls.from_pretrained(path)
+    return AutoProcessor.from_pretrained(path)
+
+
+def weights_digest(path: Path) -> str:
+    """Names, sizes and mtimes of the model's files: a retrained model gets a new cache key."""
+    h = hashlib.sha256()
+    for f in sorted(path.glob("*")):
+        if f.is_file():
+            st = f.stat()
+            h.update(f"{f.name}:{st.st_size}:{int(st.st_mtime)}".encode())
+    return h.hexdigest()[:16]
+
+
+class RepetitionGuard:
+    """Stops generation once the decoded tail is a loop (plan_lenient.find_repetition)."""
+
+    def __init__(self, tokenizer, prompt_len: int, every: int = GUARD_EVERY):
+        self.tokenizer, self.prompt_len, self.every = tokenizer, prompt_len, every
+        self.tripped = False
+
+    def __call__(self, input_ids, scores, **kwargs):
+        import torch
+
+        n = input_ids.shape[1] - self.prompt_len
+        if n == 0 or n % self.every:
+            return torch.zeros(input_ids.shape[0], dtype=torch.bool, device=input_ids.device)
+        text = self.tokenizer.decode(input_ids[0, self.prompt_len:], skip_special_tokens=True)
+        self.tripped = find_repetition(text) is not None
+        return torch.full((input_ids.shape[0],), self.tripped, dtype=torch.bool, device=input_ids.device)
+
+
+class HFPlanner:
+    info = PlannerInfo("hf", "vlm", needs_image=True, description="image-text-to-text model in transformers")
+
+    def __init__(self, model_path: str, max_new_tokens: int | str = 256, dtype: str = "float32",
+                 device: str = "cpu", prompt: PlannerPrompt = DEFAULT_PROMPT):
+        self.path = Path(model_path).expanduser()
+        if not (self.path / "config.json").is_file():
+            raise FileNotFoundError(f"hf planner: no model at {str(self.path)!r} (expected a directory with config.json)")
+        self.max_new_tokens = int(max_new_tokens)
+        if self.max_new_tokens < 1:
+            raise ValueError(f"max_new_tokens must be >= 1, got {max_new_tokens!r}")
+        if dtype not in DTYPES:
+            raise ValueError(f"dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
+        self.dtype, self.device, self.prompt = dtype, device, prompt
+        torch = _require("torch")
+        transformers = _require("transformers")
+        self.processor = load_processor(self.path)
+        torch_dtype = "auto" if dtype == "auto" else getattr(torch, dtype)
+        self.model = transformers.AutoModelForImageTextToText.from_pretrained(self.path, dtype=torch_dtype).to(device).eval()
+        self.config_hash = config_hash({"planner": "hf", "model": str(self.path.resolve()), "weights": weights_digest(self.path),
+                                        "max_new_tokens": self.max_new_tokens, "dtype": dtype, "prompt": prompt.digest})
+
+    def generate(self, image: np.ndarray, task: str) -> tuple[str, bool]:
+        import torch
+        from PIL import Image
+
+        messages = self.prompt.messages(task, with_image=True)
+        text = self.processor.apply_chat_template(messages, add_generation_prompt=True, tokenize=False)
+        inputs = self.processor(text=[text], images=[Image.fromarray(np.asarray(image, dtype=np.uint8))],
+                                return_tensors="pt", return_mm_token_type_ids=True).to(self.device)
+        prompt_len = inputs["input_ids"].shape[1]
+        guard = RepetitionGuard(self.processor.tokenizer, prompt_len)
+        with torch.inference_mode():
+            out = self.model.generate(**inputs, max_new_tokens=self.max_new_tokens, do_sample=False,
+                                      stopping_criteria=[guard])
+        return self.processor.tokenizer.decode(out[0, prompt_len:], skip_special_tokens=True), guard.tripped
+
+    def plan(self, image, task: str, scene=None) -> PlanResult:
+        start = time.perf_counter()
+        ids = dict(planner_id=self.info.name, config_hash=self.config_hash)
+        if image is None:
+            return error_result("the hf planner needs the first camera frame", latency_s=0.0, **ids)
+        try:
+            text, looped = self.generate(image, task)
+        except Exception as exc:  # noqa: BLE001 - recorded, the run goes on
+            return error_result(f"{type(exc).__name__}: {exc}", latency_s=time.perf_counter() - start, **ids)
+        result = result_from_text(text, latency_s=time.perf_counter() - start, **ids)
+        if looped and result.status != "degenerate":  # stopped by the guard: never a usable plan
+            result = PlanResult(**{**result.__dict__, "status": "degenerate", "plan": None, "degenerate": "repetition"})
+        return result
