@@ -69,8 +69,9 @@ def test_a_reused_env_replays_the_same_actions_exactly(goal_env):
 
 
 def test_bench_selects_exactly_one_episode_by_id(tmp_path):
-    cmd = [sys.executable, "-m", "pytest", "bench", "-q", "-k", "libero_spatial-t00-i00",
-           "--reports-dir", str(tmp_path), "--run-id", "one", "-p", "no:cacheprovider"]
+    cmd = [sys.executable, "-m", "pytest", "bench", "-q", "-k", "libero_spatial-t00-i00-s7-none",
+           "--reports-dir", str(tmp_path), "--run-id", "one", "-p", "no:cacheprovider",
+           "--plan-cache", str(tmp_path / "plans.sqlite")]
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     rows = [json.loads(line) for line in (tmp_path / "one" / "episodes.jsonl").read_text().splitlines()]
@@ -86,3 +87,23 @@ def test_unknown_option_values_fail_at_collection():
     cmd = [sys.executable, "-m", "pytest", "bench", "--collect-only", "-q", "--suites", "libero_1O"]
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert out.returncode != 0 and "unknown suite 'libero_1O'; did you mean 'libero_10'?" in out.stderr
+
+
+def test_all_six_modes_on_one_episode_share_one_plan(tmp_path):
+    """--modes all on one (task, init state): six records, one planner call, the rest cached."""
+    cmd = [sys.executable, "-m", "pytest", "bench", "-q", "-k", "libero_goal-t08-i00", "--suites", "libero_goal",
+           "--modes", "all", "--reports-dir", str(tmp_path), "--run-id", "six", "-p", "no:cacheprovider",
+           "--plan-cache", str(tmp_path / "plans.sqlite")]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    rows = {r["mode"]: r for r in map(json.loads, (tmp_path / "six" / "episodes.jsonl").read_text().splitlines())}
+    assert sorted(rows) == sorted(["none", "cleaned", "raw", "full", "random", "common_action"])
+    task = rows["none"]["task"]
+    assert rows["none"]["instruction"] == task and rows["none"]["plan_status"] is None
+    assert rows["cleaned"]["instruction"] == f"{task}? {rows['cleaned']['plan_cleaned']}."
+    assert rows["cleaned"]["plan_cleaned"] == "place bowl on plate" and rows["cleaned"]["plan_status"] == "ok"
+    assert "<objects>" in rows["full"]["instruction"] and "1:place" in rows["raw"]["instruction"]
+    assert len(rows["random"]["instruction"]) == len(rows["cleaned"]["instruction"])
+    planned = [r for m, r in rows.items() if m != "none"]
+    assert sum(not r["plan_cached"] for r in planned) == 1 and all(r["planner_kind"] == "oracle-perception" for r in planned)
+    assert "planner: 1 calls made, 4 plans from the cache" in out.stdout
