@@ -33,3 +33,39 @@ def test_an_instruction_it_cannot_compile_raises_with_the_clause():
 
 def test_colour_comes_from_the_category():
     assert colour_of("akita_black_bowl") == "black" and colour_of("plate") == "plain"
+
+
+class _Box:
+    def __init__(self, lo, hi):
+        import numpy as np
+
+        self.lo, self.hi = np.array(lo, float), np.array(hi, float)
+        self.center = (self.lo + self.hi) / 2
+
+
+class _StandInScene:
+    """A stand-in scene: three boxes, no simulator."""
+
+    objects = {"plate_1": "plate", "akita_black_bowl_1": "akita_black_bowl", "cookies_1": "cookies"}
+    fixtures = {"main_table": "table"}
+    boxes = {"plate_1": _Box([0, 0, 0.90], [0.14, 0.14, 0.92]),
+             "akita_black_bowl_1": _Box([0.02, 0.02, 0.92], [0.12, 0.12, 0.97]),
+             "cookies_1": _Box([0.02, 0.16, 0.90], [0.10, 0.22, 0.98])}
+
+    def has_body(self, name):
+        return name in self.boxes
+
+    def box(self, name):
+        return self.boxes[name]
+
+
+def test_relations_and_objects_come_from_geometry():
+    from bridgelang.planners.scene import object_items, plan_text, relation
+
+    scene = _StandInScene()
+    assert relation(scene, "akita_black_bowl_1", "plate_1") == "on"
+    assert relation(scene, "cookies_1", "plate_1") == "right_of"  # +y is right from the front camera
+    assert relation(scene, "plate_1", "cookies_1") == "left_of"
+    assert sorted(object_items(scene)) == ["akita_black_bowl:black:1", "cookies:plain:1", "plate:plain:1"]
+    text = plan_text(scene, "put the bowl on the plate")
+    assert "akita_black_bowl:on:plate" in text and text.endswith("<subgoals> 1:place bowl on plate </subgoals>")
