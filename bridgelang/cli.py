@@ -77,10 +77,11 @@ def _plan(args) -> int:
     """Plan every (task, init state) of a suite once into the cache; a rerun only fills gaps."""
     from tqdm import tqdm
 
-    from bridgelang.envs.protocol import SETTLE_ACTION, get_protocol
+    from bridgelang.envs.protocol import get_protocol
     from bridgelang.envs.suites import check_suite, tasks
-    from bridgelang.instruct import FIRST_FRAME_CAMERA
+    from bridgelang.instruct import first_frame
     from bridgelang.planners.cache import PlanCache
+    from bridgelang.rollout import reset_and_settle
 
     suite = check_suite(args.suite)
     if not 1 <= args.episodes <= 50:
@@ -94,11 +95,9 @@ def _plan(args) -> int:
         for task in tasks(suite):
             with LiberoEnv(task, cameras=info.needs_image, camera_size=protocol.camera_size) as env:
                 for init in range(args.episodes):
-                    env.reset(init)
-                    for _ in range(protocol.settle_steps):
-                        env.step(SETTLE_ACTION)
-                    image = env.observation(task.language, privileged=False).images.get(FIRST_FRAME_CAMERA)
-                    result = cache.plan(image, task.language, env.scene if info.privileged else None)
+                    reset_and_settle(env, init, protocol)
+                    image, scene = first_frame(env, info, task.language)
+                    result = cache.plan(image, task.language, scene)
                     statuses[result.status] = statuses.get(result.status, 0) + 1
                     bar.update(1)
     print(f"{cache.calls} planner calls made, {cache.hits} plans already cached; statuses {statuses}; cache {args.cache} "

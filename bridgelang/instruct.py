@@ -12,6 +12,13 @@ from bridgelang.fuse import fuse
 FIRST_FRAME_CAMERA = "agentview"
 
 
+def first_frame(env, info, task: str):
+    """(image, scene) a planner with ``info`` gets: the agentview frame if it reads pixels, the
+    privileged scene only if it is an oracle."""
+    image = env.observation(task, privileged=False).images.get(FIRST_FRAME_CAMERA) if info.needs_image else None
+    return image, (env.scene if info.privileged else None)
+
+
 class Instructor:
     def __init__(self, planner, mode: str):
         self.planner, self.mode = planner, mode
@@ -20,9 +27,7 @@ class Instructor:
         record.instruction = record.task
         if self.mode == "none":
             return
-        info = self.planner.info
-        image = env.observation(record.task, privileged=False).images.get(FIRST_FRAME_CAMERA) if info.needs_image else None
-        scene = env.scene if info.privileged else None  # only oracle planners see the simulator
+        image, scene = first_frame(env, self.planner.info, record.task)
         result = self.planner.plan(image, record.task, scene)
         record.plan_status, record.plan_raw = result.status, result.raw
         record.plan_findings = [f.code for f in result.findings]

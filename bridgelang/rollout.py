@@ -51,9 +51,7 @@ def run_episode(env, policy, record: EpisodeRecord, protocol: Protocol, instruct
 
 def _play(env, policy, record, protocol, sim: Timer, pol: Timer, plan: Timer, instruct) -> None:
     with sim:
-        env.reset(record.init_state)
-        for _ in range(protocol.settle_steps):  # objects start ~7 cm up; let them land
-            env.step(SETTLE_ACTION)
+        reset_and_settle(env, record.init_state, protocol)
     if instruct is not None:
         with plan:
             instruct(env, record)
@@ -71,6 +69,14 @@ def _play(env, policy, record, protocol, sim: Timer, pol: Timer, plan: Timer, in
         if done:
             record.success, record.first_success_step = True, t + 1
             return
+
+
+def reset_and_settle(env, init_state: int, protocol: Protocol) -> None:
+    """The protocol's start of an episode: reset to the init state, then let objects land
+    (they start ~7 cm up) with the settle action."""
+    env.reset(init_state)
+    for _ in range(protocol.settle_steps):
+        env.step(SETTLE_ACTION)
 
 
 def _short_traceback(limit: int = 4) -> str:

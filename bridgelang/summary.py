@@ -72,13 +72,13 @@ def planner_line(records: list[dict]) -> str | None:
     planned = [r for r in records if r.get("plan_status") is not None]
     if not planned:
         return None
-    calls = sum(1 for r in planned if not r.get("plan_cached"))
     statuses = defaultdict(int)
     for r in planned:
         statuses[r["plan_status"]] += 1
     fallback = sum(1 for r in planned if r.get("plan_fallback"))
     made = [r for r in planned if not r.get("plan_cached")]
-    latency = sum(r["plan_s"] for r in made) / len(made) if made else 0.0
+    calls = len(made)
+    latency = sum(r["plan_s"] for r in made) / calls if calls else 0.0
     share = sum(r["plan_s"] for r in planned) / max(sum(r["wall_s"] for r in planned), 1e-9)
     status_text = ", ".join(f"{k} {v}" for k, v in sorted(statuses.items()))
     return (f"planner: {calls} calls made, {len(planned) - calls} plans from the cache; plan status: {status_text}; "

@@ -22,7 +22,7 @@ class StubPlanner:
         self.text, self.calls = text, 0
         self.config_hash = config_hash({"text": text, "temperature": temperature})
 
-    def plan(self, image, task):
+    def plan(self, image, task, scene=None):
         self.calls += 1
         return result_from_text(self.text, planner_id=self.info.name, config_hash=self.config_hash, latency_s=0.01)
 

@@ -70,7 +70,7 @@ class PlanCache:
             self.hits += 1
             return self._from_row(row)
         self.calls += 1
-        result = self.planner.plan(image, task, scene) if scene is not None else self.planner.plan(image, task)
+        result = self.planner.plan(image, task, scene)
         if result.status != "error":  # a timeout or a dead server is retried next time
             self._store(key, task, frame_key(image, scene), result)
         return result

@@ -8,14 +8,14 @@ video processor), so an image-only variant is used.
 
 from __future__ import annotations
 
+import functools
 import hashlib
-import time
 from pathlib import Path
 
 import numpy as np
 
 from bridgelang.planners import PlannerInfo
-from bridgelang.planners.result import PlanResult, config_hash, error_result, result_from_text
+from bridgelang.planners.result import PlanResult, config_hash, error_result, timed_plan
 from bridgelang.plan_lenient import find_repetition
 from bridgelang.prompt import DEFAULT_PROMPT, PlannerPrompt
 
@@ -38,6 +38,7 @@ def _require(module: str, extra: str = "hf"):
         ) from exc
 
 
+@functools.cache  # one class, however often it is asked for
 def _processor_class():
     from transformers import Qwen2_5_VLProcessor
 
@@ -137,15 +138,17 @@ class HFPlanner:
         return self.processor.tokenizer.decode(out[0, prompt_len:], skip_special_tokens=True), guard.tripped
 
     def plan(self, image, task: str, scene=None) -> PlanResult:
-        start = time.perf_counter()
         ids = dict(planner_id=self.info.name, config_hash=self.config_hash)
         if image is None:
             return error_result("the hf planner needs the first camera frame", latency_s=0.0, **ids)
-        try:
+        looped = False
+
+        def produce() -> str:
+            nonlocal looped
             text, looped = self.generate(image, task)
-        except Exception as exc:  # noqa: BLE001 - recorded, the run goes on
-            return error_result(f"{type(exc).__name__}: {exc}", latency_s=time.perf_counter() - start, **ids)
-        result = result_from_text(text, latency_s=time.perf_counter() - start, **ids)
+            return text
+
+        result = timed_plan(produce, **ids)
         if looped and result.status != "degenerate":  # stopped by the guard: never a usable plan
             result = PlanResult(**{**result.__dict__, "status": "degenerate", "plan": None, "degenerate": "repetition"})
         return result

@@ -20,7 +20,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from bridgelang.planners import PlannerInfo
-from bridgelang.planners.result import PlanResult, config_hash, error_result, result_from_text
+from bridgelang.planners.result import PlanResult, config_hash, error_result, timed_plan
 from bridgelang.prompt import DEFAULT_PROMPT, PlannerPrompt
 
 
@@ -87,15 +87,10 @@ class OpenAIPlanner:
         raise RuntimeError(f"{self.base_url} failed after {self.retries + 1} attempts: {last}")
 
     def plan(self, image, task: str, scene=None) -> PlanResult:
-        start = time.perf_counter()
         ids = dict(planner_id=self.info.name, config_hash=self.config_hash)
         if image is None:
             return error_result("the openai planner needs the first camera frame", latency_s=0.0, **ids)
-        try:
-            text = self.complete(image, task)
-        except Exception as exc:  # noqa: BLE001 - recorded, the run goes on
-            return error_result(f"{type(exc).__name__}: {exc}", latency_s=time.perf_counter() - start, **ids)
-        return result_from_text(text, latency_s=time.perf_counter() - start, **ids)
+        return timed_plan(lambda: self.complete(image, task), **ids)
 
     def plan_many(self, items: list[tuple[np.ndarray, str]]) -> list[PlanResult]:
         """Plans for (image, task) pairs, at most ``concurrency`` requests at a time, in order."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +42,19 @@ def result_from_text(raw: str, *, planner_id: str, config_hash: str, latency_s: 
 
 def error_result(reason: str, *, planner_id: str, config_hash: str, latency_s: float) -> PlanResult:
     return PlanResult("", None, (), "error", latency_s, planner_id, config_hash, error=reason)
+
+
+def timed_plan(produce, *, planner_id: str, config_hash: str, errors=(Exception,)) -> PlanResult:
+    """Time ``produce()`` (-> raw text) and parse what it wrote; an exception of ``errors``
+    becomes an ``error`` result with its reason, so a broken model or a dead server is
+    recorded and the run goes on."""
+    start = time.perf_counter()
+    try:
+        text = produce()
+    except errors as exc:
+        return error_result(f"{type(exc).__name__}: {exc}", planner_id=planner_id, config_hash=config_hash,
+                            latency_s=time.perf_counter() - start)
+    return result_from_text(text, planner_id=planner_id, config_hash=config_hash, latency_s=time.perf_counter() - start)
 
 
 def config_hash(config: dict) -> str:

@@ -16,12 +16,10 @@ has to see.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from bridgelang.planners import PlannerInfo
-from bridgelang.planners.result import PlanResult, config_hash, error_result, result_from_text
+from bridgelang.planners.result import PlanResult, config_hash, error_result, timed_plan
 
 COLOURS = ("black", "white", "red", "yellow", "green", "blue", "orange", "brown", "grey", "gray",
            "pink", "purple", "silver", "wooden", "chocolate")
@@ -45,15 +43,11 @@ class ScenePlanner:
         self.config_hash = config_hash({"planner": "scene", "version": 1, "neighbours": neighbours})
 
     def plan(self, image, task: str, scene=None) -> PlanResult:
-        start = time.perf_counter()
         ids = dict(planner_id=self.info.name, config_hash=self.config_hash)
         if scene is None:
             return error_result("the scene planner needs the privileged scene", latency_s=0.0, **ids)
-        try:
-            text = plan_text(scene, task, self.neighbours)
-        except ValueError as exc:  # an instruction it cannot compile is an error, recorded
-            return error_result(f"{type(exc).__name__}: {exc}", latency_s=time.perf_counter() - start, **ids)
-        return result_from_text(text, latency_s=time.perf_counter() - start, **ids)
+        # an instruction it cannot compile is an error, recorded; anything else is a bug and raises
+        return timed_plan(lambda: plan_text(scene, task, self.neighbours), errors=(ValueError,), **ids)
 
 
 def plan_text(scene, task: str, neighbours: int = NEIGHBOURS) -> str:
@@ -133,8 +127,7 @@ def subgoals_for(task: str) -> list[str]:
 
 
 def _name(phrase: str, spaces: bool = False) -> str:
-    """"black bowl" -> "black_bowl"; "plate and ramekin" stays words joined by spaces."""
+    """"black bowl" -> "black_bowl"; with ``spaces``, "plate and ramekin" keeps its "and"."""
     if spaces:
-        return " ".join("_".join(p.split()) for p in phrase.split(" and ")).replace(" ", " and ", 1) \
-            if " and " in phrase else "_".join(phrase.split())
+        return " and ".join("_".join(p.split()) for p in phrase.split(" and "))
     return "_".join(phrase.split())

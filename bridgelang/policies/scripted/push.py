@@ -17,12 +17,12 @@ import numpy as np
 
 from bridgelang.policies.scripted import skills as sk
 from bridgelang.policies.scripted.grounding import ground_object, region_site
+from bridgelang.policies.scripted.targets import SIDE_DIRECTIONS
 
 log = logging.getLogger("bridgelang.scripted")
 
 GOAL_MARGIN = 0.012  # m: the object's centre stays this far inside the region's edge
 SPOT_GRID = 0.005  # m between the candidate spots tried inside the region
-SIDE_DIRECTIONS = {"front_of": (1.0, 0.0), "behind": (-1.0, 0.0), "right_of": (0.0, 1.0), "left_of": (0.0, -1.0)}
 REL_WORDS = {"front_of": "front", "behind": "back", "right_of": "right", "left_of": "left"}
 BESIDE_PATCH = 0.04  # m half-size of "beside X" when no region site names it
 
@@ -41,7 +41,7 @@ def push_goal(scene, relation: str, phrase: str) -> tuple[np.ndarray, np.ndarray
     if relation not in SIDE_DIRECTIONS:
         raise PushError(f"push {relation!r} {phrase!r}: expected one of {', '.join(SIDE_DIRECTIONS)}")
     box = scene.box(ground_object(scene, phrase))
-    d = np.array(SIDE_DIRECTIONS[relation])
+    d = SIDE_DIRECTIONS[relation][:2]
     edge = box.center[:2] + d * (box.size[:2] / 2)
     return edge + d * (BESIDE_PATCH + 0.06), np.array([BESIDE_PATCH, BESIDE_PATCH])
 
@@ -76,7 +76,6 @@ def push(scene, hand, name: str, relation: str, phrase: str):
         return False
     yield from sk.place(scene, hand, spot - tilt_shift(scene, name, radius), float(box.lo[2]))
     return bool(np.all(np.abs(scene.pos(name)[:2] - goal_c) <= goal_half))
-
 
 
 def tilt_shift(scene, name: str, radius: float) -> np.ndarray:
