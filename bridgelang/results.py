@@ -71,6 +71,8 @@ class EpisodeRecord:
     plan_cached: bool | None = None
     plan_error: str | None = None
     plan_fallback: bool = False  # the plan was unusable: the policy got the task alone
+    # features of the trajectory's tail for the failure-mode labels (bridgelang.failure_modes)
+    trajectory: dict | None = None
     policy_s: float = 0.0
     sim_s: float = 0.0
     wall_s: float = 0.0

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bridgelang.envs.protocol import SETTLE_ACTION, Protocol
+from bridgelang.failure_modes import trajectory_features
 from bridgelang.results import EpisodeRecord
 
 
@@ -39,17 +40,20 @@ def run_episode(env, policy, record: EpisodeRecord, protocol: Protocol, instruct
     record.started_at = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     start = time.perf_counter()
     sim, pol, plan = Timer(), Timer(), Timer()
+    eef, actions = [], []  # kept for the failure-mode features
     try:
-        _play(env, policy, record, protocol, sim, pol, plan, instruct)
+        _play(env, policy, record, protocol, sim, pol, plan, instruct, eef, actions)
     except Exception as exc:  # noqa: BLE001 - any failure is recorded, the run goes on
         record.status = "error"
         record.error = f"{type(exc).__name__}: {exc}\n{_short_traceback()}"
+    if eef:
+        record.trajectory = trajectory_features(eef, actions)
     record.sim_s, record.policy_s, record.plan_s = sim.total, pol.total, plan.total
     record.wall_s = time.perf_counter() - start
     return record
 
 
-def _play(env, policy, record, protocol, sim: Timer, pol: Timer, plan: Timer, instruct) -> None:
+def _play(env, policy, record, protocol, sim: Timer, pol: Timer, plan: Timer, instruct, eef: list, actions: list) -> None:
     with sim:
         reset_and_settle(env, record.init_state, protocol)
     if instruct is not None:
@@ -60,8 +64,10 @@ def _play(env, policy, record, protocol, sim: Timer, pol: Timer, plan: Timer, in
         policy.reset(record.instruction, record.seed)
     for t in range(record.max_steps):
         obs = env.observation(record.instruction, privileged=privileged)
+        eef.append(np.array(obs.eef_pos, dtype=np.float64))
         with pol:
             action = np.asarray(policy.act(obs), dtype=np.float64)
+        actions.append(action)
         with sim:
             env.step(action)
             done = env.success()
