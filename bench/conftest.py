@@ -1,8 +1,9 @@
 """The LIBERO benchmark as pytest cases: one per suite x task x init state x seed x mode.
 
-    pytest bench -k libero_goal                 # 10 tasks x 5 init states, mode none
-    pytest bench -k "libero_spatial-t00-i00"    # exactly one episode
+    pytest bench -k libero_goal                 # 10 tasks x 5 init states x modes none, cleaned
+    pytest bench -k "libero_spatial-t00-i00-s7-none"   # exactly one episode
     pytest bench --suites libero_10 --episodes 50 -n 2
+    pytest bench -k libero_goal --gate          # then gate it against baselines/recorded/
 
 Each case plays one episode and appends its record to reports/<run-id>/episodes.jsonl. A case
 passes when its episode ran and was recorded, success or not; it fails when the episode
@@ -30,6 +31,8 @@ def pytest_addoption(parser):
     g.addoption("--planner", default="scene", help="planner backend name (default: scene, oracle perception)")
     g.addoption("--planner-option", action="append", default=[], metavar="KEY=VALUE",
                 help="planner option, repeatable, e.g. model_path=/models/qwen (hf) or base_url=... (openai)")
+    g.addoption("--policy-option", action="append", default=[], metavar="KEY=VALUE",
+                help="policy option, repeatable, e.g. disabled_skills=push (scripted: plants a regression)")
     g.addoption("--plan-cache", default="reports/plan_cache.sqlite",
                 help="SQLite plan cache shared by runs (default: reports/plan_cache.sqlite); 'off' disables it")
     g.addoption("--modes", default="none,cleaned", help="fusion modes, comma-separated, or 'all' (default: none,cleaned)")
@@ -39,6 +42,13 @@ def pytest_addoption(parser):
     g.addoption("--suites", default=",".join(MAIN_SUITES), help="suites, comma-separated")
     g.addoption("--protocol", default="openvla", help="evaluation protocol: openvla or lerobot")
     g.addoption("--run-id", default=None, help="run id (default: timestamp + random)")
+    g.addoption("--gate", action="store_true",
+                help="after the run, gate it against the recorded baseline of its configuration (fails on a regression; "
+                     "a missing baseline is written and fails the run)")
+    g.addoption("--strict", action="store_true", help="with --gate: also fail on any flipped paired episode")
+    g.addoption("--force-regen", action="store_true",
+                help="overwrite the recorded baselines of this configuration with this run, printing what changed")
+    g.addoption("--baselines-dir", default="baselines", help="baselines directory (default: baselines)")
     g.addoption("--reports-dir", default="reports", help="where runs are written (default: reports)")
 
 
@@ -51,6 +61,7 @@ def _bench_config(config) -> BenchConfig:
                 init_states=o("--init-states"), seeds=o("--seeds"), policy=o("--policy"),
                 planner=o("--planner"), protocol=o("--protocol"),
                 planner_options=planner_options(o("--planner-option")),
+                policy_options=planner_options(o("--policy-option"), "--policy-option"),
             )
         except (UnknownNameError, ValueError) as exc:
             raise pytest.UsageError(str(exc)) from None
@@ -102,6 +113,26 @@ def bench_session(pytestconfig):
     session.close()
 
 
+def pytest_sessionfinish(session, exitstatus):
+    """The gate runs on the controller once every episode is recorded; it can fail the run."""
+    config = session.config
+    if _is_worker(config) or not (config.getoption("--gate") or config.getoption("--force-regen")):
+        return
+    from bridgelang.gate import GateSettings, gate_run, save_gate
+
+    run_dir = Path(config.getoption("--reports-dir")) / config._bridgelang_run_id
+    if not (run_dir / "episodes.jsonl").exists():
+        config._bridgelang_gate = ["gate: no episodes were recorded; nothing to gate"]
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+        return
+    result = gate_run(run_dir, Path(config.getoption("--baselines-dir")), GateSettings(strict=config.getoption("--strict")),
+                      force_regen=config.getoption("--force-regen"))
+    save_gate(result, run_dir)
+    config._bridgelang_gate = result.lines()
+    if result.failed and not config.getoption("--force-regen"):
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     if _is_worker(config):
         return
@@ -113,10 +144,11 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     records = read_records(path)
     tr = terminalreporter
     tr.section("bridgelang results")
-    tr.write_line(summary.labels(records))
-    tr.write_line(summary.suite_mode_table(records))
-    tr.write_line(summary.timing_line(records))
-    plan_line = summary.planner_line(records)
-    if plan_line:
-        tr.write_line(plan_line)
+    for line in summary.short_form(records):
+        tr.write_line(line)
     tr.write_line(f"records: {path} ({len(records)} episodes); versions: {json.dumps(records[0]['versions'])}")
+    gate = getattr(config, "_bridgelang_gate", None)
+    if gate is not None:
+        tr.section("bridgelang gate")
+        for line in gate:
+            tr.write_line(line)

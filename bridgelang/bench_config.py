@@ -45,6 +45,7 @@ class BenchConfig:
     planner: str = "scene"
     protocol: str = "openvla"
     planner_options: dict = field(default_factory=dict)  # e.g. {"model_path": ...} for hf
+    policy_options: dict = field(default_factory=dict)  # e.g. {"disabled_skills": "push"} (scripted)
 
     def __post_init__(self):
         for suite in self.suites:
@@ -66,7 +67,7 @@ class BenchConfig:
 
     @classmethod
     def from_options(cls, *, suites, modes, episodes, init_states, seeds, policy, planner, protocol,
-                     planner_options=None):
+                     planner_options=None, policy_options=None):
         if init_states:
             states = tuple(_ints(init_states, "--init-states"))
         else:
@@ -82,6 +83,7 @@ class BenchConfig:
             planner=planner,
             protocol=protocol,
             planner_options=dict(planner_options or {}),
+            policy_options=dict(policy_options or {}),
         )
 
     def cases(self, n_tasks) -> list[Case]:
@@ -106,12 +108,12 @@ def _ints(text: str, option: str) -> list[int]:
         raise ValueError(f"{option} takes comma-separated integers, got {text!r}") from None
 
 
-def planner_options(pairs: list[str]) -> dict:
+def planner_options(pairs: list[str], option: str = "--planner-option") -> dict:
     """``["model_path=/m", "dtype=bfloat16"]`` -> {"model_path": "/m", "dtype": "bfloat16"}."""
     out = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep or not key.strip():
-            raise ValueError(f"--planner-option expects KEY=VALUE, got {pair!r}")
+            raise ValueError(f"{option} expects KEY=VALUE, got {pair!r}")
         out[key.strip()] = value
     return out

@@ -1,7 +1,8 @@
 """The ``bridgelang`` command. The bench itself stays plain pytest (``pytest bench``).
 
 Subcommands: ``tasks`` (the catalog), ``versions``, ``summary RUN``, ``table RUN --out F``, ``plan`` (pre-generate a
-suite's plans into the cache; resumable) and ``serve-planner`` (a planner behind an OpenAI-compatible route).
+suite's plans into the cache; resumable), ``serve-planner`` (a planner behind an OpenAI-compatible route),
+``gate RUN`` (the regression gate against the recorded baseline), ``baseline update RUN`` and ``report RUN``.
 """
 
 from __future__ import annotations
@@ -37,10 +38,37 @@ def _summary(args) -> int:
     if not path.exists():
         print(f"no episode records at {path}", file=sys.stderr)
         return 2
-    records = read_records(path)
-    print(summary.labels(records))
-    print(summary.suite_mode_table(records))
-    print(summary.timing_line(records))
+    for line in summary.short_form(read_records(path)):
+        print(line)
+    return 0
+
+
+def _gate(args) -> int:
+    from bridgelang.gate import GateSettings, gate_run, save_gate
+
+    settings = GateSettings(alpha=args.alpha, min_effect=args.min_effect, max_error_rate=args.max_error_rate,
+                            strict=args.strict)
+    result = gate_run(Path(args.run), Path(args.baselines), settings)
+    save_gate(result, Path(args.run))
+    for line in result.lines():
+        print(line)
+    return 1 if result.failed else 0
+
+
+def _baseline_update(args) -> int:
+    from bridgelang.baselines import update_from_run
+
+    for line in update_from_run(Path(args.run), Path(args.baselines)):
+        print(line)
+    print("review the change with `git diff baselines/` before committing it")
+    return 0
+
+
+def _report(args) -> int:
+    from bridgelang.report import write_report
+
+    md, page = write_report([Path(r) for r in args.runs], Path(args.out) if args.out else None, Path(args.baselines))
+    print(f"wrote {md} and {page}")
     return 0
 
 
@@ -149,14 +177,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model-name", default="planner", help="the model id the server reports")
     _planner_args(p)
     p.set_defaults(func=_serve_planner)
+    p = sub.add_parser("gate", help="gate a run against the recorded baseline of its configuration (exit 1 on a regression)")
+    p.add_argument("run", help="reports/<run-id>")
+    _gate_args(p)
+    p.set_defaults(func=_gate)
+    p = sub.add_parser("baseline", help="recorded baselines")
+    bsub = p.add_subparsers(dest="baseline_command", required=True)
+    q = bsub.add_parser("update", help="write or overwrite the baselines of a run's configuration, printing the change")
+    q.add_argument("run", help="reports/<run-id>")
+    q.add_argument("--baselines", default="baselines", help="baselines directory (default: baselines)")
+    q.set_defaults(func=_baseline_update)
+    p = sub.add_parser("report", help="write a run's markdown and self-contained HTML report with plots")
+    p.add_argument("runs", nargs="+", help="reports/<run-id> (several: their records are reported together)")
+    p.add_argument("--out", help="output directory (default: the first run's directory)")
+    p.add_argument("--baselines", default="baselines", help="where the published tables are (default: baselines)")
+    p.set_defaults(func=_report)
     return parser
+
+
+def _gate_args(p) -> None:
+    from bridgelang.gate import GateSettings
+
+    d = GateSettings()
+    p.add_argument("--baselines", default="baselines", help="baselines directory (default: baselines)")
+    p.add_argument("--strict", action="store_true", help="also fail on any flipped paired episode (deterministic policies)")
+    p.add_argument("--alpha", type=float, default=d.alpha, help=f"significance level after Holm (default {d.alpha})")
+    p.add_argument("--min-effect", type=float, default=d.min_effect,
+                   help=f"smallest drop in success rate that counts, 0-1 (default {d.min_effect})")
+    p.add_argument("--max-error-rate", type=float, default=d.max_error_rate,
+                   help=f"largest share of episodes ending in an error per suite (default {d.max_error_rate})")
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as exc:
+    except (ValueError, FileNotFoundError) as exc:
         print(f"bridgelang: error: {exc}", file=sys.stderr)
         return 2
 

@@ -51,7 +51,7 @@ class BenchSession:
         self.config, self.run_id = config, run_id
         self.records_path = Path(reports_dir) / run_id / "episodes.jsonl"
         self.protocol = get_protocol(config.protocol)
-        self.policy = POLICIES.build(config.policy)
+        self.policy = POLICIES.build(config.policy, **config.policy_options)
         planner = PLANNERS.build(config.planner, **config.planner_options)
         # plans are made once per (planner config, task, first frame) and reused across modes and runs
         self.planner = PlanCache(planner, plan_cache) if plan_cache and config.planner != "none" else planner

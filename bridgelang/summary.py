@@ -84,3 +84,27 @@ def planner_line(records: list[dict]) -> str | None:
     return (f"planner: {calls} calls made, {len(planned) - calls} plans from the cache; plan status: {status_text}; "
             f"{fallback} fell back to the task alone; plan latency {latency:.3f} s per call made, "
             f"{100 * share:.1f}% of planned episodes' time")
+
+
+def asymmetry_lines(records: list[dict]) -> list[str]:
+    """The asymmetry check's short form: per mode and suite, fixes, breaks, ratio and McNemar p."""
+    from bridgelang.pairs import asymmetry, ratio_text
+
+    rows = [[a.mode, a.suite, a.paired.n, f"{100 * a.paired.reference_rate.value:.1f}%",
+             f"{100 * a.paired.other_rate.value:.1f}%", a.paired.fixes, a.paired.breaks,
+             ratio_text(a.paired.break_fix_ratio), f"{a.paired.p_value:.3g}"] for a in asymmetry(records)]
+    if not rows:
+        return []
+    return ["asymmetry against none on identical (task, init state, seed) cases:",
+            tabulate(rows, headers=["mode", "suite", "pairs", "none", "mode", "fixes", "breaks", "break/fix",
+                                    "McNemar p (exact, two-sided)"])]
+
+
+def short_form(records: list[dict]) -> list[str]:
+    """What the terminal shows after a run: who, rates, asymmetry, failure modes, timing, plans."""
+    from bridgelang.failure_modes import failure_line
+
+    lines = [labels(records), suite_mode_table(records), *asymmetry_lines(records), failure_line(records),
+             timing_line(records)]
+    plan = planner_line(records)
+    return lines + ([plan] if plan else [])

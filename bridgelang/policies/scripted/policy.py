@@ -21,6 +21,9 @@ from bridgelang.policies.scripted.targets import resolve_place
 IDLE = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
 
 
+SKILL_VERBS = ("pick", "place", "open", "close", "turn_on", "turn_off", "push")  # Skill.verb values
+
+
 class ScriptedPolicy:
     info = PolicyInfo(
         name="scripted",
@@ -31,7 +34,14 @@ class ScriptedPolicy:
         description="privileged-state scripted skill executor (reference policy, not a VLA)",
     )
 
-    def __init__(self, disabled_skills: tuple[str, ...] = ()):
+    def __init__(self, disabled_skills: tuple[str, ...] | str = ()):
+        # a string comes from `--policy-option disabled_skills=push,twist`; the option exists to
+        # plant a known regression (the gate's tests), never for a reported result
+        if isinstance(disabled_skills, str):
+            disabled_skills = [s.strip() for s in disabled_skills.split(",") if s.strip()]
+        unknown = sorted(set(disabled_skills) - set(SKILL_VERBS))
+        if unknown:
+            raise ValueError(f"disabled_skills: unknown skill {', '.join(unknown)}; expected some of {', '.join(SKILL_VERBS)}")
         self.disabled_skills = tuple(disabled_skills)
         self._program = None
         self.followed = None  # "plan" or "task": which part of the instruction was executed

@@ -1,0 +1,219 @@
+"""The regression gate: a run's records against the recorded baseline of its configuration.
+
+For every mode, over all suites, per suite and per task, the run is compared with the
+baseline. Where every episode of the run has its (task, init state, seed) case in the baseline
+the test is an exact one-sided McNemar test on the discordant pairs; otherwise a one-sided
+Fisher exact test on the totals. All comparisons of a gate form one family, Holm-corrected.
+A comparison regresses when its adjusted p-value is below ``alpha`` *and* the success rate
+fell by at least ``min_effect``. The gate also fails on an error rate above
+``max_error_rate``, and, with ``strict``, on any paired episode whose outcome flipped.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from bridgelang import baselines as bl
+from bridgelang.pairs import flips, outcomes, pair
+from bridgelang.stats import ALPHA, Rate, fisher_one_sided, holm, mcnemar_one_sided
+
+
+@dataclass(frozen=True)
+class GateSettings:
+    alpha: float = ALPHA
+    min_effect: float = 0.05  # a drop of at least 5 points of success rate counts as a regression
+    max_error_rate: float = 0.02  # more than 2% of episodes ending in an error fails the gate
+    strict: bool = False  # any flipped paired episode fails (for deterministic policies)
+
+    def __post_init__(self):
+        for name in ("alpha", "min_effect", "max_error_rate"):
+            value = getattr(self, name)
+            if not 0 <= value <= 1:
+                raise ValueError(f"gate setting {name} must be in [0, 1], got {value!r}")
+
+
+@dataclass
+class Comparison:
+    mode: str
+    suite: str  # a suite or "all suites"
+    task_id: int | None  # None for a suite or all suites
+    test: str  # "mcnemar" (paired) or "fisher" (unpaired)
+    base: Rate
+    run: Rate
+    fixes: int | None = None
+    breaks: int | None = None
+    p: float = 1.0
+    p_adjusted: float = 1.0
+    regressed: bool = False
+
+    @property
+    def drop(self) -> float:
+        return self.base.value - self.run.value
+
+    @property
+    def scope(self) -> str:
+        task = "" if self.task_id is None else f" t{self.task_id:02d}"
+        return f"{self.suite}{task} [{self.mode}]"
+
+    def text(self) -> str:
+        pairs = f", {self.breaks} breaks vs {self.fixes} fixes" if self.test == "mcnemar" else ""
+        return (f"{self.scope}: {100 * self.base.value:.1f}% -> {100 * self.run.value:.1f}% "
+                f"({100 * self.drop:+.1f} points lost, n={self.base.trials}/{self.run.trials}{pairs}; "
+                f"{self.test} p={self.p:.3g}, Holm-adjusted p={self.p_adjusted:.3g})")
+
+
+@dataclass
+class GateResult:
+    settings: GateSettings
+    comparisons: list[Comparison] = field(default_factory=list)
+    error_failures: list[str] = field(default_factory=list)
+    flipped: list[str] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)  # baselines written by this gate
+    regenerated: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # e.g. the run's policy options differ from the baseline's
+
+    @property
+    def regressions(self) -> list[Comparison]:
+        return [c for c in self.comparisons if c.regressed]
+
+    @property
+    def failed(self) -> bool:
+        return bool(self.regressions or self.error_failures or self.missing or (self.settings.strict and self.flipped))
+
+    def lines(self) -> list[str]:
+        s = self.settings
+        out = [f"gate: {len(self.comparisons)} comparisons against the recorded baseline, Holm-corrected as one family; "
+               f"alpha {s.alpha}, minimum effect {100 * s.min_effect:.0f} points, max error rate {100 * s.max_error_rate:.0f}%"
+               + (", strict" if s.strict else "")]
+        out += [f"note: {m}" for m in self.notes]
+        out += [f"baseline regenerated: {m}" for m in self.regenerated]
+        out += [f"MISSING BASELINE: {m}" for m in self.missing]
+        out += [f"REGRESSION {c.text()}" for c in self.regressions]
+        out += [f"ERROR RATE {m}" for m in self.error_failures]
+        if self.flipped:
+            label = "FLIPPED" if s.strict else "flipped (not gated without --strict)"
+            out += [f"{label}: {len(self.flipped)} paired episodes: " + ", ".join(self.flipped[:12])
+                    + (" ..." if len(self.flipped) > 12 else "")]
+        out.append("gate: FAILED" if self.failed else "gate: passed")
+        return out
+
+    def as_record(self) -> dict:
+        return {"settings": asdict(self.settings), "failed": self.failed, "missing": self.missing,
+                "regenerated": self.regenerated, "notes": self.notes, "error_failures": self.error_failures, "flipped": self.flipped,
+                "comparisons": [{**asdict(c), "base": asdict(c.base), "run": asdict(c.run), "scope": c.scope}
+                                for c in self.comparisons]}
+
+
+def compare(base: list[dict], run: list[dict], settings: GateSettings) -> list[Comparison]:
+    """Every (mode, scope) comparison of ``run`` against ``base``, Holm-corrected together."""
+    comparisons = []
+    for mode in sorted({r["mode"] for r in run} & {r["mode"] for r in base}):
+        b_mode = [r for r in base if r["mode"] == mode]
+        r_mode = [r for r in run if r["mode"] == mode]
+        suites = sorted({r["suite"] for r in r_mode})
+        scopes = [("all suites", None)] if len(suites) > 1 else []
+        scopes += [(s, None) for s in suites]
+        scopes += sorted({(r["suite"], r["task_id"]) for r in r_mode})
+        for suite, task in scopes:
+            comparisons.append(_compare_scope(mode, suite, task, _in(b_mode, suite, task), _in(r_mode, suite, task)))
+    comparisons = [c for c in comparisons if c.base.trials]
+    for c, p_adj in zip(comparisons, holm([c.p for c in comparisons], settings.alpha)):
+        c.p_adjusted = p_adj
+        c.regressed = p_adj < settings.alpha and c.drop >= settings.min_effect
+    return comparisons
+
+
+def _in(records: list[dict], suite: str, task: int | None) -> list[dict]:
+    return [r for r in records if (suite == "all suites" or r["suite"] == suite) and (task is None or r["task_id"] == task)]
+
+
+def _compare_scope(mode, suite, task, base: list[dict], run: list[dict]) -> Comparison:
+    b, r = outcomes(base, mode), outcomes(run, mode)
+    if r and set(r) <= set(b):  # every run episode has its case in the baseline: paired
+        p = pair(b, r)
+        return Comparison(mode, suite, task, "mcnemar", p.reference_rate, p.other_rate, p.fixes, p.breaks,
+                          p=mcnemar_one_sided(p.fixes, p.breaks))
+    b_rate, r_rate = Rate(sum(b.values()), len(b)), Rate(sum(r.values()), len(r))
+    return Comparison(mode, suite, task, "fisher", b_rate, r_rate, p=fisher_one_sided(b_rate, r_rate))
+
+
+def error_failures(run: list[dict], settings: GateSettings) -> list[str]:
+    out = []
+    for suite in sorted({r["suite"] for r in run}):
+        rs = [r for r in run if r["suite"] == suite]
+        errors = sum(r.get("status", "ok") != "ok" for r in rs)
+        if errors / len(rs) > settings.max_error_rate:
+            out.append(f"{suite}: {errors}/{len(rs)} episodes ended in an error ({100 * errors / len(rs):.1f}% > "
+                       f"{100 * settings.max_error_rate:.0f}%)")
+    return out
+
+
+def flipped_episodes(base: list[dict], run: list[dict]) -> list[str]:
+    out = []
+    for mode in sorted({r["mode"] for r in run}):
+        for (suite, task, init, seed), was, now in flips(outcomes(base, mode), outcomes(run, mode)):
+            out.append(f"{suite} t{task:02d} i{init:02d} s{seed} [{mode}] {'success' if was else 'failure'}->"
+                       f"{'success' if now else 'failure'}")
+    return out
+
+
+def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: GateSettings = GateSettings(),
+             force_regen: bool = False) -> GateResult:
+    """Gate a recorded run (``reports/<run-id>``) against the recorded baselines of its configuration.
+
+    A configuration without a baseline gets one written from this run, and the gate fails, so
+    that a baseline is never created silently. ``force_regen`` overwrites the baselines instead
+    and reports what changed.
+    """
+    from bridgelang.results import read_records
+
+    run_dir = Path(run_dir)
+    meta_path, records_path = run_dir / "run.json", run_dir / "episodes.jsonl"
+    for path in (meta_path, records_path):
+        if not path.exists():
+            raise FileNotFoundError(f"{path} not found: expected a run directory written by `pytest bench` (reports/<run-id>)")
+    meta = json.loads(meta_path.read_text())
+    run = read_records(records_path)
+    result = GateResult(settings, error_failures=error_failures(run, settings))
+    base_all = []
+    for key in bl.keys_of_run(run, meta["config"]):
+        path = bl.baseline_path(baselines_dir, key)
+        exists = path.exists()
+        if force_regen or not exists:
+            old = bl.read_baseline(path) if exists else None
+            doc = bl.make_baseline(key, run, meta)
+            bl.write_baseline(path, doc)
+            diff = bl.diff_text(path, bl.diff_baselines(old, doc))
+            if force_regen:
+                result.regenerated.append(diff)
+            else:
+                result.missing.append(f"no baseline for {key.filename()}; wrote {path} from run {meta['run_id']} "
+                                      "(review and commit it, then rerun)")
+            continue
+        doc = bl.read_baseline(path)
+        _check_protocol(path, doc, meta)
+        theirs, ours = doc["config"].get("policy_options", {}), meta["config"].get("policy_options", {})
+        if theirs != ours:
+            result.notes.append(f"{key.suite}: the run's policy options {ours} differ from the baseline's {theirs}")
+        base_all += bl.baseline_records(doc)
+    if base_all:
+        run_in_base = [r for r in run if r["suite"] in {b["suite"] for b in base_all}]
+        result.comparisons = compare(base_all, run_in_base, settings)
+        result.flipped = flipped_episodes(base_all, run_in_base)
+    return result
+
+
+def _check_protocol(path: Path, doc: dict, meta: dict) -> None:
+    want, have = doc["config"].get("protocol"), meta["config"]["protocol"]
+    if want != have:
+        raise bl.BaselineError(f"{path} was recorded under protocol {want!r}, the run used {have!r}: not comparable")
+
+
+
+def save_gate(result: GateResult, run_dir: Path) -> Path:
+    """``reports/<run-id>/gate.json``: the verdict, its lines and every comparison (the report shows it)."""
+    path = Path(run_dir) / "gate.json"
+    path.write_text(json.dumps({**result.as_record(), "lines": result.lines()}, indent=1, default=str) + "\n")
+    return path

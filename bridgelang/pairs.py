@@ -1,0 +1,112 @@
+"""Pairing episodes across arms, and the asymmetry check built on it.
+
+Two arms are compared only on the same (suite, task, init state, seed) cases. For a planner
+mode against ``none`` the discordant pairs are the whole story: a *fix* failed without the
+plan and succeeded with it, a *break* succeeded without it and failed with it. The paper's
+claim that the plan "rarely" breaks what worked is the break count, its ratio to the fixes,
+and the exact McNemar p-value.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass
+
+from bridgelang.fuse import MODES
+from bridgelang.stats import Rate, mcnemar_exact
+
+ALL = "all suites"
+
+
+def case_key(record: dict) -> tuple:
+    return (record["suite"], record["task_id"], record["init_state"], record["seed"])
+
+
+def succeeded(record: dict) -> bool:
+    """An episode that ended in an error counts as a failure."""
+    return bool(record["success"]) and record.get("status", "ok") == "ok"
+
+
+def outcomes(records: list[dict], mode: str) -> dict[tuple, bool]:
+    """Case -> success for one mode; a case played twice keeps its last record."""
+    return {case_key(r): succeeded(r) for r in records if r["mode"] == mode}
+
+
+@dataclass(frozen=True)
+class Paired:
+    """Outcomes of two arms on their shared cases."""
+
+    both: int  # success in both
+    neither: int
+    fixes: int  # failure in the reference arm, success in the other
+    breaks: int  # success in the reference arm, failure in the other
+
+    @property
+    def n(self) -> int:
+        return self.both + self.neither + self.fixes + self.breaks
+
+    @property
+    def reference_rate(self) -> Rate:
+        return Rate(self.both + self.breaks, self.n)
+
+    @property
+    def other_rate(self) -> Rate:
+        return Rate(self.both + self.fixes, self.n)
+
+    @property
+    def break_fix_ratio(self) -> float:
+        """breaks / fixes: inf when something broke and nothing was fixed, nan when neither."""
+        if self.fixes:
+            return self.breaks / self.fixes
+        return math.inf if self.breaks else math.nan
+
+    @property
+    def p_value(self) -> float:
+        return mcnemar_exact(self.fixes, self.breaks)
+
+
+def pair(reference: dict[tuple, bool], other: dict[tuple, bool]) -> Paired:
+    counts = defaultdict(int)
+    for key in reference.keys() & other.keys():
+        counts[(reference[key], other[key])] += 1
+    return Paired(both=counts[(True, True)], neither=counts[(False, False)],
+                  fixes=counts[(False, True)], breaks=counts[(True, False)])
+
+
+@dataclass(frozen=True)
+class AsymmetryRow:
+    mode: str
+    suite: str
+    paired: Paired
+
+
+def asymmetry(records: list[dict], reference_mode: str = "none") -> list[AsymmetryRow]:
+    """Every other mode against ``reference_mode`` on identical cases, per suite and over all."""
+    present = {r["mode"] for r in records} - {reference_mode}
+    modes = [m for m in MODES if m in present] + sorted(present - set(MODES))
+    suites = sorted({r["suite"] for r in records})
+    ref = outcomes(records, reference_mode)
+    rows = []
+    for mode in modes:
+        other = outcomes(records, mode)
+        for suite in suites:
+            rows.append(AsymmetryRow(mode, suite, pair(_only(ref, suite), _only(other, suite))))
+        if len(suites) > 1:
+            rows.append(AsymmetryRow(mode, ALL, pair(ref, other)))
+    return [r for r in rows if r.paired.n] if ref else []
+
+
+def _only(outcome: dict[tuple, bool], suite: str) -> dict[tuple, bool]:
+    return {k: v for k, v in outcome.items() if k[0] == suite}
+
+
+def flips(reference: dict[tuple, bool], other: dict[tuple, bool]) -> list[tuple[tuple, bool, bool]]:
+    """The shared cases whose outcome differs: (case, reference outcome, other outcome)."""
+    return sorted((k, reference[k], other[k]) for k in reference.keys() & other.keys() if reference[k] != other[k])
+
+
+def ratio_text(value: float) -> str:
+    if math.isnan(value):
+        return "-"
+    return "inf" if math.isinf(value) else f"{value:.2f}"

@@ -1,0 +1,235 @@
+"""``bridgelang report reports/<run-id>``: the run as markdown and one self-contained HTML file.
+
+Tables follow the paper's layouts: T1 overall by suite (none vs cleaned), T2 semantic controls
+(cleaned, random, common_action), T3 composition (cleaned, full, raw), T4 planner variants
+(when several planners ran). Each of our cells is rate, 95% Wilson interval and n; the paper's
+numbers sit in their own column group, labelled published, and are never mixed with ours.
+Then the asymmetry check, failure modes, per-task rates, the gate's verdict if one ran, and the
+run's versions and config.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from tabulate import tabulate
+
+from bridgelang import baselines as bl
+from bridgelang.envs.suites import MAIN_SUITES
+from bridgelang.fuse import MODES
+from bridgelang.failure_modes import DEFAULT_THRESHOLDS, FAILURE_MODES, failure_counts
+from bridgelang.pairs import ALL, asymmetry, ratio_text, succeeded
+from bridgelang.results import read_records
+from bridgelang.stats import Rate
+
+LAYOUTS = {  # table -> (title, our modes in row order)
+    "T1": ("Overall performance by suite", ("none", "cleaned")),
+    "T2": ("Semantic controls: cleaned subgoals vs length-matched strings", ("cleaned", "random", "common_action")),
+    "T3": ("Composition: cleaned vs full three-part text vs raw subgoals", ("cleaned", "full", "raw")),
+}
+POOLED = "all (pooled)"
+
+
+@dataclass
+class Table:
+    key: str
+    title: str
+    headers: list[str]
+    rows: list[list[str]]
+    note: str = ""
+
+    def markdown(self) -> str:
+        text = f"### {self.key}. {self.title}\n\n" + tabulate(self.rows, headers=self.headers, tablefmt="github")
+        return text + (f"\n\n{self.note}" if self.note else "")
+
+    def html(self) -> str:
+        head = "".join(f"<th>{html.escape(h)}</th>" for h in self.headers)
+        body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>" for row in self.rows)
+        note = f"<p class='note'>{html.escape(self.note)}</p>" if self.note else ""
+        return (f"<section id='{self.key}'><h3>{self.key}. {html.escape(self.title)}</h3>"
+                f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>{note}</section>")
+
+
+def _rate(records: list[dict]) -> Rate:
+    return Rate(sum(succeeded(r) for r in records), len(records))
+
+
+def _cell(records: list[dict]) -> str:
+    return _rate(records).percent() if records else "-"
+
+
+def suites_of(records: list[dict]) -> list[str]:
+    present = {r["suite"] for r in records}
+    return [s for s in MAIN_SUITES if s in present] + sorted(present - set(MAIN_SUITES))
+
+
+def modes_of(records: list[dict]) -> list[str]:
+    present = {r["mode"] for r in records}
+    return [m for m in MODES if m in present] + sorted(present - set(MODES))
+
+
+def paper_table(key: str, records: list[dict], published: dict, planners: list[str] | None = None) -> Table | None:
+    """One of T1-T3 (rows = modes) or T4 (rows = planners, mode cleaned), ours then published."""
+    suites = suites_of(records)
+    if key == "T4":
+        title, rows_by = "Planner variants (mode cleaned)", [("planner", p) for p in planners or []]
+        chosen = [r for r in records if r["mode"] == "cleaned"]
+    else:
+        title, modes = LAYOUTS[key]
+        rows_by = [("mode", m) for m in modes if any(r["mode"] == m for r in records)]
+        chosen = records
+    if not rows_by:
+        return None
+    paper_suites = [s for s in suites if s in published["suites"]]
+    pooled = len(suites) > 1
+    headers = ([rows_by[0][0]] + [f"ours: {s}" for s in suites] + ([f"ours: {POOLED}"] if pooled else [])
+               + [f"published: {s}" for s in paper_suites] + ["published: avg of 4 suites"])
+    rows = []
+    for field_name, value in rows_by:
+        mine = [r for r in chosen if r[field_name] == value]
+        row = [value] + [_cell([r for r in mine if r["suite"] == s]) for s in suites] + ([_cell(mine)] if pooled else [])
+        paper_row = _published_row(published, key, field_name, value)
+        if paper_row:
+            row += [f"{paper_row['rates'][published['suites'].index(s)]:.1f}%" for s in paper_suites]
+            row.append(f"{paper_row['avg']:.2f}%")
+        else:
+            row += ["-"] * (len(paper_suites) + 1)
+        rows.append(row)
+    note = (f"Ours: rate [95% Wilson] n = episodes. Published: {published['source']}; "
+            f"{published['episodes_per_suite']} episodes per suite, OpenVLA policy - not the same policy or planner as ours.")
+    return Table(key, title, headers, rows, note)
+
+
+def _published_row(published: dict, key: str, field_name: str, value: str) -> dict | None:
+    table = published["tables"].get(key)
+    if table is None:
+        return None
+    return next((row for row in table["rows"] if row.get(field_name) == value), None)
+
+
+def asymmetry_table(records: list[dict]) -> Table | None:
+    rows = []
+    for a in asymmetry(records):
+        p = a.paired
+        rows.append([a.mode, a.suite, p.n, str(p.reference_rate), str(p.other_rate), p.fixes, p.breaks,
+                     ratio_text(p.break_fix_ratio), f"{p.p_value:.3g}"])
+    if not rows:
+        return None
+    return Table("A", "Asymmetry: each mode against none on identical (task, init state, seed) cases",
+                 ["mode", "suite", "pairs", "none", "mode", "fixes (fail->success)", "breaks (success->fail)",
+                  "break/fix", "exact McNemar p (two-sided)"], rows)
+
+
+def failure_table(records: list[dict]) -> Table:
+    rows = []
+    suites = suites_of(records)
+    for suite in suites + ([ALL] if len(suites) > 1 else []):
+        for mode in modes_of(records):
+            rs = [r for r in records if r["mode"] == mode and (suite == ALL or r["suite"] == suite)]
+            if not rs:
+                continue
+            counts = failure_counts(rs)
+            rows.append([suite, mode, len(rs), sum(counts.values())] + [counts.get(m, 0) for m in FAILURE_MODES])
+    t = DEFAULT_THRESHOLDS.as_record()
+    return Table("F", "Failure modes of failed episodes", ["suite", "mode", "episodes", "failed", *FAILURE_MODES], rows,
+                 note="Thresholds: " + ", ".join(f"{k} = {v}" for k, v in t.items()))
+
+
+def per_task_table(records: list[dict]) -> Table:
+    rows = []
+    tasks = sorted({(r["suite"], r["task_id"]) for r in records}, key=lambda k: (suites_of(records).index(k[0]), k[1]))
+    modes = modes_of(records)
+    language = {(r["suite"], r["task_id"]): r["task"] for r in records}
+    for suite, task in tasks:
+        rs = [r for r in records if (r["suite"], r["task_id"]) == (suite, task)]
+        rows.append([suite, f"t{task:02d}"] + [_cell([r for r in rs if r["mode"] == m]) for m in modes] + [language[(suite, task)]])
+    return Table("P", "Per task", ["suite", "task", *modes, "instruction"], rows)
+
+
+def gate_lines(run_dir: Path) -> list[str] | None:
+    path = run_dir / "gate.json"
+    return json.loads(path.read_text())["lines"] if path.exists() else None
+
+
+def build_tables(records: list[dict], published: dict) -> list[Table]:
+    planners = sorted({r["planner"] for r in records})
+    tables = [paper_table(k, records, published) for k in ("T1", "T2", "T3")]
+    if len(planners) > 1:
+        tables.append(paper_table("T4", records, published, planners))
+    tables += [asymmetry_table(records), failure_table(records), per_task_table(records)]
+    return [t for t in tables if t is not None]
+
+
+def load_runs(run_dirs: list[Path]) -> tuple[list[dict], list[dict]]:
+    records, metas = [], []
+    for run_dir in run_dirs:
+        path = Path(run_dir) / "episodes.jsonl"
+        if not path.exists():
+            raise FileNotFoundError(f"{path} not found: expected a run directory written by `pytest bench` (reports/<run-id>)")
+        records += read_records(path)
+        meta = Path(run_dir) / "run.json"
+        metas.append(json.loads(meta.read_text()) if meta.exists() else {"run_id": Path(run_dir).name})
+    if not records:
+        raise ValueError(f"no episodes in {', '.join(map(str, run_dirs))}")
+    return records, metas
+
+
+def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_dir: Path = bl.DEFAULT_DIR) -> tuple[Path, Path]:
+    """Write report.md, report.html and the plots' PNGs; returns the two report paths."""
+    from bridgelang import report_plots
+    from bridgelang import summary
+
+    run_dirs = [Path(d) for d in run_dirs]
+    out_dir = Path(out_dir or run_dirs[0])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    records, metas = load_runs(run_dirs)
+    published = bl.published_tables(baselines_dir)
+    tables = build_tables(records, published)
+    plots = report_plots.make_plots(records, out_dir)
+    gates = [g for g in (gate_lines(d) for d in run_dirs) if g]
+    title = f"bridgelang report: {', '.join(m['run_id'] for m in metas)}"
+    label = summary.labels(records)
+    md = _markdown(title, label, tables, plots, gates, metas, records)
+    page = _html(title, label, tables, plots, gates, metas, records)
+    md_path, html_path = out_dir / "report.md", out_dir / "report.html"
+    md_path.write_text(md)
+    html_path.write_text(page)
+    return md_path, html_path
+
+
+def _meta_block(metas: list[dict], records: list[dict]) -> str:
+    versions = sorted({json.dumps(r["versions"], sort_keys=True) for r in records})
+    return json.dumps({"runs": [{k: m.get(k) for k in ("run_id", "commit", "config", "args")} for m in metas],
+                       "versions": [json.loads(v) for v in versions]}, indent=2, default=str)
+
+
+def _markdown(title, label, tables, plots, gates, metas, records) -> str:
+    parts = [f"# {title}", f"{label}. {len(records)} episodes."]
+    parts += [t.markdown() for t in tables]
+    for g in gates:
+        parts.append("### Gate\n\n" + "\n".join(f"- {line}" for line in g))
+    parts += [f"![{name}]({path.name})" for name, path in plots.items()]
+    parts.append("### Versions and config\n\n```json\n" + _meta_block(metas, records) + "\n```")
+    return "\n\n".join(parts) + "\n"
+
+
+CSS = ("body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;margin:.5em 0}"
+       "td,th{border:1px solid #bbb;padding:3px 6px;font-size:13px}th{background:#eee}.note{font-size:12px;color:#555}"
+       "img{max-width:100%;border:1px solid #ddd;margin:.5em 0}pre{background:#f6f6f6;padding:1em;font-size:12px}")
+
+
+def _html(title, label, tables, plots, gates, metas, records) -> str:
+    body = [f"<h1>{html.escape(title)}</h1>", f"<p>{html.escape(label)}. {len(records)} episodes.</p>"]
+    body += [t.html() for t in tables]
+    for g in gates:
+        body.append("<section id='gate'><h3>Gate</h3><ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in g) + "</ul></section>")
+    for name, path in plots.items():  # embedded: the file opens anywhere on its own
+        data = base64.b64encode(path.read_bytes()).decode()
+        body.append(f"<figure id='plot-{name}'><img alt='{name}' src='data:image/png;base64,{data}'></figure>")
+    body.append(f"<section id='versions'><h3>Versions and config</h3><pre>{html.escape(_meta_block(metas, records))}</pre></section>")
+    return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{CSS}</style></head><body>{''.join(body)}</body></html>\n")

@@ -1,0 +1,92 @@
+"""Failure-mode labels from trajectory features, and the report on a recorded run."""
+
+import json
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+
+from bridgelang.failure_modes import DEFAULT_THRESHOLDS, failure_counts, failure_line, failure_mode, trajectory_features
+from bridgelang.report import write_report
+from tests.test_gate import write_run
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _line(n, step):
+    return [np.array([0.1, 0.0, 1.0]) + k * np.asarray(step) for k in range(n)]
+
+
+def test_frozen_jitter_and_timeout_are_told_apart():
+    still = trajectory_features(_line(300, [0, 0, 0.00001]), [np.zeros(7)] * 300)
+    moving = trajectory_features(_line(300, [0.002, 0, 0]), [np.array([0.5, 0, 0, 0, 0, 0, -1])] * 300)
+    wobble_pos = [np.array([0.1 + 0.004 * (k % 2), 0.0, 1.0]) for k in range(300)]
+    wobble_act = [np.array([(-1) ** k * 0.5, 0, 0, 0, 0, 0, (-1) ** (k // 5)]) for k in range(300)]
+    wobble = trajectory_features(wobble_pos, wobble_act)
+    assert still["tail_path_m"] < 0.001 and moving["tail_net_m"] > 0.09 and wobble["tail_reversal_rate"] == 1.0
+    assert wobble["tail_gripper_toggles"] == 9 and wobble["window"] == 50
+    fail = dict(success=False, status="ok")
+    assert failure_mode({**fail, "trajectory": still}) == "frozen"
+    assert failure_mode({**fail, "trajectory": wobble}) == "jitter"
+    assert failure_mode({**fail, "trajectory": moving}) == "timeout"
+    assert failure_mode({**fail, "status": "error", "trajectory": None}) == "error"
+    assert failure_mode({"success": True, "status": "ok", "trajectory": still}) is None
+    assert failure_mode({**fail, "trajectory": None}) == "timeout"  # records from before trajectories
+    counts = failure_counts([{**fail, "trajectory": still}] * 2 + [{**fail, "trajectory": wobble}])
+    assert counts == {"frozen": 2, "jitter": 1}
+    line = failure_line([{**fail, "trajectory": still}])
+    assert "frozen 1, jitter 0, timeout 0, error 0" in line and f"< {DEFAULT_THRESHOLDS.frozen_path_m} m" in line
+
+
+class _Collect(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.ids, self.images, self.cells = set(), [], []
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if "id" in a:
+            self.ids.add(a["id"])
+        if tag == "img":
+            self.images.append(a.get("src", ""))
+
+    def handle_data(self, data):
+        self.cells.append(data)
+
+
+def _six_mode_run(tmp_path):
+    config = {"suites": ["libero_goal"], "modes": ["none", "cleaned", "raw", "full", "random", "common_action"],
+              "init_states": list(range(5)), "seeds": [7], "policy": "scripted", "planner": "scene", "protocol": "openvla",
+              "planner_options": {}, "policy_options": {}}
+    def outcome(t, i, m):
+        return t not in (3, 4) if m != "random" else t < 5  # random breaks tasks 5-9 and fixes task 3, 4
+    return write_run(tmp_path, "six", outcome, config=config, inits=range(5))
+
+
+def test_report_holds_every_table_the_plots_and_the_published_numbers(tmp_path):
+    run = _six_mode_run(tmp_path)
+    md_path, html_path = write_report([run], baselines_dir=ROOT / "baselines")
+    md, page = md_path.read_text(), html_path.read_text()
+    for heading in ("T1. Overall", "T2. Semantic controls", "T3. Composition", "A. Asymmetry", "F. Failure modes", "P. Per task"):
+        assert heading in md
+    assert "published: libero_goal" in md and "81.6%" in md and "76.4%" in md and "25.8%" in md  # paper's T1-T3 cells
+    assert "80.0% [67.0, 88.8] n=50" in md  # ours: 40/50 for none on libero_goal
+    assert "T4" not in md  # one planner only
+    parser = _Collect()
+    parser.feed(page)
+    assert {"T1", "T2", "T3", "A", "F", "P", "versions", "plot-suite_rates", "plot-fix_break", "plot-failure_modes"} <= parser.ids
+    assert len(parser.images) == 3 and all(src.startswith("data:image/png;base64,") for src in parser.images)
+    assert "src='http" not in page and 'src="http' not in page  # self-contained
+    assert (run / "suite_rates.png").stat().st_size > 1000
+    text = "".join(parser.cells)
+    assert "random" in text and "libero_goal" in text and "abc1234" in text  # the run's commit in versions/config
+
+
+def test_report_t4_appears_when_several_planners_ran(tmp_path):
+    a = _six_mode_run(tmp_path)
+    b = write_run(tmp_path, "b", lambda t, i, m: True, inits=range(5))
+    lines = [json.loads(x) for x in (b / "episodes.jsonl").read_text().splitlines()]
+    (b / "episodes.jsonl").write_text("".join(json.dumps({**r, "planner": "hf"}) + "\n" for r in lines))
+    md_path, _ = write_report([a, b], out_dir=tmp_path / "both", baselines_dir=ROOT / "baselines")
+    md = md_path.read_text()
+    assert "T4. Planner variants" in md and "| hf " in md and "| scene " in md

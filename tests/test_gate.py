@@ -1,0 +1,157 @@
+"""The regression gate and baseline regeneration on recorded runs (synthetic records, no MuJoCo)."""
+
+import json
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bridgelang import baselines as bl
+from bridgelang.gate import GateSettings, compare, gate_run
+from tests.test_stats_results import record
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = {"suites": ["libero_goal"], "modes": ["none", "cleaned"], "init_states": list(range(10)), "seeds": [7],
+          "policy": "scripted", "planner": "scene", "protocol": "openvla", "planner_options": {}, "policy_options": {}}
+
+
+def write_run(root: Path, run_id: str, outcome, config=CONFIG, tasks=range(10), inits=range(10), status=lambda *k: "ok"):
+    """A run directory like `pytest bench` writes: outcome(task, init, mode) -> success."""
+    run = root / run_id
+    run.mkdir(parents=True)
+    (run / "run.json").write_text(json.dumps({"run_id": run_id, "commit": "abc1234", "config": config, "versions": {}}))
+    lines = []
+    for t in tasks:
+        for i in inits:
+            for mode in config["modes"]:
+                st = status(t, i, mode)
+                lines.append(record(run_id=run_id, task_id=t, init_state=i, mode=mode, success=outcome(t, i, mode) and st == "ok",
+                                    status=st, steps=100, planner="scene").to_json())
+    (run / "episodes.jsonl").write_text("\n".join(lines) + "\n")
+    return run
+
+
+def usual(t, i, mode):  # what the unchanged policy does: task 3 never works, the rest always
+    return t != 3
+
+
+def test_missing_baseline_is_written_and_fails_then_the_rerun_passes(tmp_path):
+    baselines = tmp_path / "baselines"
+    first = gate_run(write_run(tmp_path, "first", usual), baselines)
+    path = baselines / "recorded" / "scripted__scene__none+cleaned__libero_goal.json"
+    assert first.failed and path.exists() and any(str(path) in m for m in first.missing)
+    assert "MISSING BASELINE" in "\n".join(first.lines())
+    again = gate_run(write_run(tmp_path, "again", usual), baselines)
+    assert not again.failed and not again.regressions and again.comparisons
+    assert {c.test for c in again.comparisons} == {"mcnemar"}
+    assert again.lines()[-1] == "gate: passed"
+
+
+def test_a_planted_regression_is_flagged_with_scope_size_and_p(tmp_path):
+    baselines = tmp_path / "baselines"
+    gate_run(write_run(tmp_path, "base", usual), baselines)
+    # the planted change: the skill behind task 5 is gone
+    result = gate_run(write_run(tmp_path, "planted", lambda t, i, m: usual(t, i, m) and t != 5), baselines)
+    text = "\n".join(result.lines())
+    assert result.failed, text
+    scopes = {c.scope for c in result.regressions}
+    assert "libero_goal [none]" in scopes and "libero_goal t05 [cleaned]" in scopes
+    t5 = next(c for c in result.regressions if c.scope == "libero_goal t05 [none]")
+    assert t5.breaks == 10 and t5.fixes == 0 and t5.p == pytest.approx(1 / 1024) and t5.drop == pytest.approx(1.0)
+    assert "REGRESSION libero_goal t05 [none]: 100.0% -> 0.0% (+100.0 points lost" in text
+    assert "Holm-adjusted p=" in text and "gate: FAILED" in text
+    assert f"{len(result.comparisons)} comparisons" in result.lines()[0]
+
+
+def test_noise_below_significance_passes_but_strict_fails_on_a_flip(tmp_path):
+    baselines = tmp_path / "baselines"
+    gate_run(write_run(tmp_path, "base", usual), baselines)
+    def noisy(t, i, m):  # two flips, one each way
+        return usual(t, i, m) != ((t, i, m) in {(0, 1, "none"), (3, 4, "cleaned")})
+
+    lenient = gate_run(write_run(tmp_path, "noisy", noisy), baselines)
+    assert not lenient.failed and len(lenient.flipped) == 2
+    strict = gate_run(tmp_path / "noisy", baselines, GateSettings(strict=True))
+    assert strict.failed and "libero_goal t00 i01 s7 [none] success->failure" in "\n".join(strict.lines())
+
+
+def test_a_drop_smaller_than_the_minimum_effect_is_not_a_regression():
+    rng = random.Random(0)
+    base = [json.loads(record(task_id=t, init_state=i, success=True).to_json()) for t in range(10) for i in range(50)]
+    run = [dict(r, success=not (r["task_id"] == 0 and r["init_state"] < 20)) for r in base]  # -4 points on 500
+    rng.shuffle(run)
+    suite = next(c for c in compare(base, run, GateSettings()) if c.task_id is None)
+    assert suite.breaks == 20 and suite.p < 1e-5 and not suite.regressed  # significant, but under 5 points
+    suite = next(c for c in compare(base, run, GateSettings(min_effect=0.03)) if c.task_id is None)
+    assert suite.regressed
+
+
+def test_unpaired_cases_use_a_one_sided_fisher_test(tmp_path):
+    baselines = tmp_path / "baselines"
+    gate_run(write_run(tmp_path, "base", usual, inits=range(10)), baselines)
+    worse = write_run(tmp_path, "other-inits", lambda t, i, m: t not in (3, 4, 5, 6), inits=range(10, 20))
+    result = gate_run(worse, baselines)
+    suite = next(c for c in result.comparisons if c.scope == "libero_goal [none]")
+    assert suite.test == "fisher" and suite.fixes is None and suite.regressed and result.failed
+
+
+def test_an_error_rate_above_the_threshold_fails(tmp_path):
+    baselines = tmp_path / "baselines"
+    gate_run(write_run(tmp_path, "base", usual), baselines)
+    errs = write_run(tmp_path, "errs", usual, status=lambda t, i, m: "error" if (t, i) in {(0, 0), (1, 0), (2, 0)} else "ok")
+    result = gate_run(errs, baselines)
+    assert result.failed and any("libero_goal: 6/200 episodes ended in an error (3.0% > 2%)" in m for m in result.error_failures)
+    assert not gate_run(errs, baselines, GateSettings(max_error_rate=0.05)).error_failures
+
+
+def test_force_regen_rewrites_one_episode_per_line_and_reports_the_flips(tmp_path):
+    baselines = tmp_path / "baselines"
+    gate_run(write_run(tmp_path, "base", usual), baselines)
+    path = baselines / "recorded" / "scripted__scene__none+cleaned__libero_goal.json"
+    before = path.read_text()
+    assert before.count('{"init_state"') == 200 and len(before.splitlines()) > 200  # one episode per line
+    fixed = write_run(tmp_path, "fixed", lambda t, i, m: True)
+    regen = gate_run(fixed, baselines, force_regen=True)
+    assert not regen.failed and "0 episodes added, 0 removed, 20 flipped" in regen.regenerated[0]
+    assert path.read_text() != before and bl.read_baseline(path)["source"]["run_id"] == "fixed"
+    assert not gate_run(fixed, baselines).failed  # now the baseline
+
+
+def test_cli_gate_and_baseline_update(tmp_path):
+    baselines = tmp_path / "baselines"
+    run = write_run(tmp_path, "cli", usual)
+    cli = [sys.executable, "-m", "bridgelang"]
+    out = subprocess.run(cli + ["gate", str(run), "--baselines", str(baselines)], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 1 and "MISSING BASELINE" in out.stdout and (run / "gate.json").exists()
+    out = subprocess.run(cli + ["gate", str(run), "--baselines", str(baselines)], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0 and "gate: passed" in out.stdout, out.stdout + out.stderr
+    planted = write_run(tmp_path, "cli-planted", lambda t, i, m: usual(t, i, m) and t != 7)
+    out = subprocess.run(cli + ["gate", str(planted), "--baselines", str(baselines)], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 1 and "REGRESSION libero_goal t07 [none]" in out.stdout
+    out = subprocess.run(cli + ["baseline", "update", str(planted), "--baselines", str(baselines)],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0 and "20 flipped" in out.stdout and "git diff" in out.stdout
+    out = subprocess.run(cli + ["gate", str(tmp_path / "nope"), "--baselines", str(baselines)], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 2 and "expected a run directory" in out.stderr
+
+
+def test_a_baseline_from_another_protocol_is_refused(tmp_path):
+    baselines = tmp_path / "baselines"
+    gate_run(write_run(tmp_path, "base", usual), baselines)
+    lerobot = write_run(tmp_path, "lerobot", usual, config={**CONFIG, "protocol": "lerobot"})
+    with pytest.raises(bl.BaselineError, match="protocol 'openvla', the run used 'lerobot'"):
+        gate_run(lerobot, baselines)
+
+
+def test_published_tables_are_labelled_and_complete():
+    tables = bl.published_tables(ROOT / "baselines")
+    assert tables["kind"] == "published" and set(tables["tables"]) == {"T1", "T2", "T3", "T4"}
+    assert bl.published_rate(tables, "T1", "libero_goal", mode="cleaned") == 81.6
+    assert bl.published_rate(tables, "T2", "libero_10", mode="common_action") == 18.6
+    assert bl.published_rate(tables, "T3", "libero_object", mode="full") == 0.0
+    assert bl.published_rate(tables, "T4", "libero_spatial", planner="qwen2.5-vl-3b-zero-shot") == 88.8
+    for table in tables["tables"].values():  # the averages are the mean of the four suites, as printed
+        for row in table["rows"]:
+            assert sum(row["rates"]) / 4 == pytest.approx(row["avg"], abs=0.06)
