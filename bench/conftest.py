@@ -45,7 +45,6 @@ def pytest_addoption(parser):
     g.addoption("--gate", action="store_true",
                 help="after the run, gate it against the recorded baseline of its configuration (fails on a regression; "
                      "a missing baseline is written and fails the run)")
-    g.addoption("--strict", action="store_true", help="with --gate: also fail on any flipped paired episode")
     g.addoption("--force-regen", action="store_true",
                 help="overwrite the recorded baselines of this configuration with this run, printing what changed")
     g.addoption("--baselines-dir", default="baselines", help="baselines directory (default: baselines)")
@@ -116,7 +115,7 @@ def bench_session(pytestconfig):
 def pytest_sessionfinish(session, exitstatus):
     """The gate runs on the controller once every episode is recorded; it can fail the run."""
     config = session.config
-    if _is_worker(config) or not (config.getoption("--gate") or config.getoption("--force-regen")):
+    if _is_worker(config) or config.option.collectonly or not (config.getoption("--gate") or config.getoption("--force-regen")):
         return
     from bridgelang.gate import GateSettings, gate_run, save_gate
 
@@ -125,7 +124,8 @@ def pytest_sessionfinish(session, exitstatus):
         config._bridgelang_gate = ["gate: no episodes were recorded; nothing to gate"]
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
         return
-    result = gate_run(run_dir, Path(config.getoption("--baselines-dir")), GateSettings(strict=config.getoption("--strict")),
+    # --strict is pytest's own flag (it also turns on pytest's strict mode); with --gate it fails on any flip
+    result = gate_run(run_dir, Path(config.getoption("--baselines-dir")), GateSettings(strict=bool(config.getoption("strict"))),
                       force_regen=config.getoption("--force-regen"))
     save_gate(result, run_dir)
     config._bridgelang_gate = result.lines()

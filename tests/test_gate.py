@@ -155,3 +155,23 @@ def test_published_tables_are_labelled_and_complete():
     for table in tables["tables"].values():  # the averages are the mean of the four suites, as printed
         for row in table["rows"]:
             assert sum(row["rates"]) / 4 == pytest.approx(row["avg"], abs=0.06)
+
+
+def test_the_nightly_workflow_runs_a_valid_gated_bench_command(tmp_path):
+    import shlex
+
+    import yaml
+
+    flow = yaml.safe_load((ROOT / ".github" / "workflows" / "nightly.yml").read_text())
+    assert flow[True]["schedule"][0]["cron"]  # yaml reads the key `on` as True
+    steps = flow["jobs"]["gate"]["steps"]
+    gate = next(s["run"] for s in steps if "--gate" in s.get("run", ""))
+    args = shlex.split(gate.replace("${{ github.run_id }}", "1"))
+    assert args[:2] == [".venv/bin/pytest", "bench"] and "--strict" in args
+    args = [a for a in args[2:] if a not in ("-n", "2")]  # collect only, in this process's interpreter
+    out = subprocess.run([sys.executable, "-m", "pytest", "bench", *args, "--collect-only", "-q", "--reports-dir", str(tmp_path)],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    assert "100 tests collected" in out.stdout or "100/" in out.stdout
+    baseline = ROOT / "baselines" / "recorded" / "scripted__scene__none+cleaned__libero_goal.json"
+    assert baseline.exists(), "the nightly gate needs the committed baseline of its configuration"

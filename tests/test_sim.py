@@ -107,3 +107,29 @@ def test_all_six_modes_on_one_episode_share_one_plan(tmp_path):
     planned = [r for m, r in rows.items() if m != "none"]
     assert sum(not r["plan_cached"] for r in planned) == 1 and all(r["planner_kind"] == "oracle-perception" for r in planned)
     assert "planner: 1 calls made, 4 plans from the cache" in out.stdout
+
+
+def _gated_bench(tmp_path, run_id, *extra):
+    cmd = [sys.executable, "-m", "pytest", "bench", "-q", "-k", "libero_goal-t01 or libero_goal-t08", "--suites", "libero_goal",
+           "--modes", "none", "--init-states", "0,1,2,3", "--gate", "--strict", "--baselines-dir", str(tmp_path / "baselines"),
+           "--reports-dir", str(tmp_path), "--run-id", run_id, "-p", "no:cacheprovider", "--plan-cache", "off", *extra]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def test_gate_flags_a_planted_regression_and_passes_the_unchanged_rerun(tmp_path):
+    """Real episodes: the first gated run writes its baseline and fails; the unchanged rerun
+    passes; the same cases with the scripted policy's place skill disabled fail the gate."""
+    first = _gated_bench(tmp_path, "first")
+    assert first.returncode == 1 and "MISSING BASELINE" in first.stdout, first.stdout[-3000:] + first.stderr[-2000:]
+    assert (tmp_path / "baselines" / "recorded" / "scripted__scene__none__libero_goal.json").exists()
+    rerun = _gated_bench(tmp_path, "rerun")
+    assert rerun.returncode == 0 and "gate: passed" in rerun.stdout, rerun.stdout[-3000:]
+    planted = _gated_bench(tmp_path, "planted", "--policy-option", "disabled_skills=place")
+    assert planted.returncode == 1, planted.stdout[-3000:]
+    assert "REGRESSION libero_goal [none]: 100.0% -> 0.0% (+100.0 points lost, n=8/8, 8 breaks vs 0 fixes" in planted.stdout
+    assert "policy options {'disabled_skills': 'place'} differ" in planted.stdout
+    gate = json.loads((tmp_path / "planted" / "gate.json").read_text())
+    assert gate["failed"] and any(c["regressed"] and c["task_id"] is None for c in gate["comparisons"])
+    frozen = [json.loads(x)["trajectory"] for x in (tmp_path / "planted" / "episodes.jsonl").read_text().splitlines()]
+    assert all(t["tail_path_m"] < 0.01 for t in frozen)  # the arm stopped: labelled frozen
+    assert "failure modes of 8 failed episodes: frozen 8" in planted.stdout

@@ -1,0 +1,45 @@
+# Nightly regression gate for a user's CI: plays libero_goal on the embedded default (scripted
+# reference policy + scene planner) and gates it against the committed recorded baseline
+# (baselines/recorded/scripted__scene__none+cleaned__libero_goal.json). The job fails on a
+# significant regression (exact McNemar on paired cases, Holm-corrected, minimum effect 5 points),
+# on an error rate above 2%, or - the policy being deterministic - on any flipped episode.
+# To gate a VLA instead, change --policy/--planner and commit that configuration's baseline first
+# (a missing baseline is written by the first gated run, which fails on purpose).
+name: nightly-gate
+
+on:
+  schedule:
+    - cron: "17 3 * * *"  # 03:17 UTC every night
+  workflow_dispatch: {}
+
+jobs:
+  gate:
+    runs-on: ubuntu-latest
+    timeout-minutes: 60
+    env:
+      MUJOCO_GL: egl
+      OMP_NUM_THREADS: "1"
+      MKL_NUM_THREADS: "1"
+      OPENBLAS_NUM_THREADS: "1"
+    steps:
+      - uses: actions/checkout@v4
+      - uses: actions/setup-python@v5
+        with:
+          python-version: "3.11"
+      - name: System libraries for headless MuJoCo (EGL on Mesa)
+        run: sudo apt-get update && sudo apt-get install -y libegl1 libgl1 libosmesa6
+      - name: Set up the environment (pinned requirements)
+        run: make setup
+      - name: Play libero_goal and gate it
+        run: >
+          .venv/bin/pytest bench -k libero_goal -n 2 --gate --strict
+          --run-id nightly-${{ github.run_id }}
+      - name: Report
+        if: always()
+        run: .venv/bin/bridgelang report reports/nightly-${{ github.run_id }}
+      - uses: actions/upload-artifact@v4
+        if: always()
+        with:
+          name: nightly-report-${{ github.run_id }}
+          path: |
+            reports/nightly-${{ github.run_id }}/
