@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from bridgelang.envs.scene import Box
@@ -66,7 +68,8 @@ class FakeEnv:
         return self.succeed_at is not None and self.t >= self.succeed_at
 
     def observation(self, instruction, *, privileged):
-        return {"instruction": instruction, "t": self.t}
+        # the fields the rollout reads; the hand drifts 1 mm a step along x
+        return SimpleNamespace(instruction=instruction, t=self.t, eef_pos=np.array([0.001 * self.t, 0.0, 1.0]))
 
 
 class FakePolicy:

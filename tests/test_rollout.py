@@ -19,6 +19,9 @@ def test_failure_runs_to_max_steps():
     env = FakeEnv()
     rec = run_episode(env, FakePolicy(), record(max_steps=30), get_protocol("openvla"))
     assert not rec.success and rec.steps == 30 and rec.status == "ok" and len(env.actions) == 40
+    # the trajectory's tail: 1 mm a step (the stand-in env), no action at all -> no reversals
+    assert rec.trajectory["steps_seen"] == 30 and rec.trajectory["tail_path_m"] == 0.029
+    assert rec.trajectory["tail_reversal_rate"] == 0.0 and rec.trajectory["window"] == 50
 
 
 def test_an_exception_ends_the_episode_as_an_error_with_its_reason():
@@ -27,3 +30,4 @@ def test_an_exception_ends_the_episode_as_an_error_with_its_reason():
     assert rec.status == "error" and not rec.success
     assert rec.error.startswith("RuntimeError: simulator exploded (stand-in)")
     assert rec.wall_s >= rec.sim_s >= 0
+    assert rec.trajectory["steps_seen"] == 10  # the actions sent before the error are kept
