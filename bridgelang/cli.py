@@ -67,7 +67,8 @@ def _baseline_update(args) -> int:
 def _report(args) -> int:
     from bridgelang.report import write_report
 
-    md, page = write_report([Path(r) for r in args.runs], Path(args.out) if args.out else None, Path(args.baselines))
+    suites = [x.strip() for x in args.suites.split(",") if x.strip()] if args.suites else None
+    md, page = write_report([Path(r) for r in args.runs], Path(args.out) if args.out else None, Path(args.baselines), suites)
     print(f"wrote {md} and {page}")
     return 0
 
@@ -191,6 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("runs", nargs="+", help="reports/<run-id> (several: their records are reported together)")
     p.add_argument("--out", help="output directory (default: the first run's directory)")
     p.add_argument("--baselines", default="baselines", help="where the published tables are (default: baselines)")
+    p.add_argument("--suites", help="report only these suites, comma-separated (default: all in the runs)")
     p.set_defaults(func=_report)
     return parser
 

@@ -60,7 +60,7 @@ class Comparison:
     def text(self) -> str:
         pairs = f", {self.breaks} breaks vs {self.fixes} fixes" if self.test == "mcnemar" else ""
         return (f"{self.scope}: {100 * self.base.value:.1f}% -> {100 * self.run.value:.1f}% "
-                f"({100 * self.drop:+.1f} points lost, n={self.base.trials}/{self.run.trials}{pairs}; "
+                f"({-100 * self.drop:+.1f} points, n={self.base.trials}/{self.run.trials}{pairs}; "
                 f"{self.test} p={self.p:.3g}, Holm-adjusted p={self.p_adjusted:.3g})")
 
 
@@ -88,6 +88,7 @@ class GateResult:
                f"alpha {s.alpha}, minimum effect {100 * s.min_effect:.0f} points, max error rate {100 * s.max_error_rate:.0f}%"
                + (", strict" if s.strict else "")]
         out += [f"note: {m}" for m in self.notes]
+        out += [f"  {c.text()}" for c in self.comparisons if c.task_id is None and not c.regressed]
         out += [f"baseline regenerated: {m}" for m in self.regenerated]
         out += [f"MISSING BASELINE: {m}" for m in self.missing]
         out += [f"REGRESSION {c.text()}" for c in self.regressions]

@@ -164,7 +164,8 @@ def build_tables(records: list[dict], published: dict) -> list[Table]:
     return [t for t in tables if t is not None]
 
 
-def load_runs(run_dirs: list[Path]) -> tuple[list[dict], list[dict]]:
+def load_runs(run_dirs: list[Path], suites: list[str] | None = None) -> tuple[list[dict], list[dict]]:
+    """The runs' records (only ``suites`` when given) and their run.json metadata."""
     records, metas = [], []
     for run_dir in run_dirs:
         path = Path(run_dir) / "episodes.jsonl"
@@ -173,12 +174,15 @@ def load_runs(run_dirs: list[Path]) -> tuple[list[dict], list[dict]]:
         records += read_records(path)
         meta = Path(run_dir) / "run.json"
         metas.append(json.loads(meta.read_text()) if meta.exists() else {"run_id": Path(run_dir).name})
+    if suites:
+        records = [r for r in records if r["suite"] in suites]
     if not records:
-        raise ValueError(f"no episodes in {', '.join(map(str, run_dirs))}")
+        raise ValueError(f"no episodes in {', '.join(map(str, run_dirs))}" + (f" for suites {suites}" if suites else ""))
     return records, metas
 
 
-def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_dir: Path = bl.DEFAULT_DIR) -> tuple[Path, Path]:
+def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_dir: Path = bl.DEFAULT_DIR,
+                 suites: list[str] | None = None) -> tuple[Path, Path]:
     """Write report.md, report.html and the plots' PNGs; returns the two report paths."""
     from bridgelang import report_plots
     from bridgelang import summary
@@ -186,7 +190,7 @@ def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_di
     run_dirs = [Path(d) for d in run_dirs]
     out_dir = Path(out_dir or run_dirs[0])
     out_dir.mkdir(parents=True, exist_ok=True)
-    records, metas = load_runs(run_dirs)
+    records, metas = load_runs(run_dirs, suites)
     published = bl.published_tables(baselines_dir)
     tables = build_tables(records, published)
     plots = report_plots.make_plots(records, out_dir)

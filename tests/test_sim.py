@@ -126,7 +126,7 @@ def test_gate_flags_a_planted_regression_and_passes_the_unchanged_rerun(tmp_path
     assert rerun.returncode == 0 and "gate: passed" in rerun.stdout, rerun.stdout[-3000:]
     planted = _gated_bench(tmp_path, "planted", "--policy-option", "disabled_skills=place")
     assert planted.returncode == 1, planted.stdout[-3000:]
-    assert "REGRESSION libero_goal [none]: 100.0% -> 0.0% (+100.0 points lost, n=8/8, 8 breaks vs 0 fixes" in planted.stdout
+    assert "REGRESSION libero_goal [none]: 100.0% -> 0.0% (-100.0 points, n=8/8, 8 breaks vs 0 fixes" in planted.stdout
     assert "policy options {'disabled_skills': 'place'} differ" in planted.stdout
     gate = json.loads((tmp_path / "planted" / "gate.json").read_text())
     assert gate["failed"] and any(c["regressed"] and c["task_id"] is None for c in gate["comparisons"])
