@@ -60,7 +60,7 @@ def test_a_planted_regression_is_flagged_with_scope_size_and_p(tmp_path):
     assert "libero_goal [none]" in scopes and "libero_goal t05 [cleaned]" in scopes
     t5 = next(c for c in result.regressions if c.scope == "libero_goal t05 [none]")
     assert t5.breaks == 10 and t5.fixes == 0 and t5.p == pytest.approx(1 / 1024) and t5.drop == pytest.approx(1.0)
-    assert "REGRESSION libero_goal t05 [none]: 100.0% -> 0.0% (+100.0 points lost" in text
+    assert "REGRESSION libero_goal t05 [none]: 100.0% -> 0.0% (-100.0 points" in text
     assert "Holm-adjusted p=" in text and "gate: FAILED" in text
     assert f"{len(result.comparisons)} comparisons" in result.lines()[0]
 
