@@ -79,8 +79,10 @@ def pytest_configure(config):
     config._bridgelang_run_id = config.getoption("--run-id") or new_run_id()
     run_dir = Path(config.getoption("--reports-dir")) / config._bridgelang_run_id
     run_dir.mkdir(parents=True, exist_ok=True)
+    from bridgelang.failure_modes import DEFAULT_THRESHOLDS
+
     meta = {"run_id": config._bridgelang_run_id, "commit": git_commit(), "config": bench.as_record(), "versions": versions(),
-            "args": config.invocation_params.args}
+            "failure_mode_thresholds": DEFAULT_THRESHOLDS.as_record(), "args": config.invocation_params.args}
     (run_dir / "run.json").write_text(json.dumps(meta, indent=2, default=str))
 
 

@@ -19,12 +19,11 @@ from pathlib import Path
 from tabulate import tabulate
 
 from bridgelang import baselines as bl
-from bridgelang.envs.suites import MAIN_SUITES
-from bridgelang.fuse import MODES
 from bridgelang.failure_modes import DEFAULT_THRESHOLDS, FAILURE_MODES, failure_counts
 from bridgelang.pairs import ALL, asymmetry, ratio_text, succeeded
 from bridgelang.results import read_records
 from bridgelang.stats import Rate
+from bridgelang.summary import modes_of, suites_of
 
 LAYOUTS = {  # table -> (title, our modes in row order)
     "T1": ("Overall performance by suite", ("none", "cleaned")),
@@ -60,16 +59,6 @@ def _rate(records: list[dict]) -> Rate:
 
 def _cell(records: list[dict]) -> str:
     return _rate(records).percent() if records else "-"
-
-
-def suites_of(records: list[dict]) -> list[str]:
-    present = {r["suite"] for r in records}
-    return [s for s in MAIN_SUITES if s in present] + sorted(present - set(MAIN_SUITES))
-
-
-def modes_of(records: list[dict]) -> list[str]:
-    present = {r["mode"] for r in records}
-    return [m for m in MODES if m in present] + sorted(present - set(MODES))
 
 
 def paper_table(key: str, records: list[dict], published: dict, planners: list[str] | None = None) -> Table | None:
@@ -184,8 +173,7 @@ def load_runs(run_dirs: list[Path], suites: list[str] | None = None) -> tuple[li
 def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_dir: Path = bl.DEFAULT_DIR,
                  suites: list[str] | None = None) -> tuple[Path, Path]:
     """Write report.md, report.html and the plots' PNGs; returns the two report paths."""
-    from bridgelang import report_plots
-    from bridgelang import summary
+    from bridgelang import report_plots, summary
 
     run_dirs = [Path(d) for d in run_dirs]
     out_dir = Path(out_dir or run_dirs[0])
@@ -207,7 +195,8 @@ def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_di
 
 def _meta_block(metas: list[dict], records: list[dict]) -> str:
     versions = sorted({json.dumps(r["versions"], sort_keys=True) for r in records})
-    return json.dumps({"runs": [{k: m.get(k) for k in ("run_id", "commit", "config", "args")} for m in metas],
+    keys = ("run_id", "commit", "config", "failure_mode_thresholds", "args")
+    return json.dumps({"runs": [{k: m.get(k) for k in keys} for m in metas],
                        "versions": [json.loads(v) for v in versions]}, indent=2, default=str)
 
 

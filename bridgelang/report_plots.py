@@ -8,6 +8,7 @@ from pathlib import Path
 from bridgelang.failure_modes import FAILURE_MODES, failure_counts
 from bridgelang.pairs import outcomes, pair, succeeded
 from bridgelang.stats import Rate
+from bridgelang.summary import modes_of, suites_of
 
 
 def _pyplot():
@@ -21,8 +22,6 @@ def _pyplot():
 
 def make_plots(records: list[dict], out_dir: Path) -> dict[str, Path]:
     """Write the PNGs into ``out_dir``; returns name -> path for the ones that apply."""
-    from bridgelang.report import modes_of, suites_of
-
     plt = _pyplot()
     suites, modes = suites_of(records), modes_of(records)
     out = {"suite_rates": _suite_bars(plt, records, suites, modes, out_dir / "suite_rates.png")}

@@ -9,6 +9,22 @@ from tabulate import tabulate
 from bridgelang.stats import Rate
 
 
+def suites_of(records: list[dict]) -> list[str]:
+    """The suites present, in the paper's order (spatial, object, goal, 10), others after."""
+    from bridgelang.envs.suites import MAIN_SUITES
+
+    present = {r["suite"] for r in records}
+    return [s for s in MAIN_SUITES if s in present] + sorted(present - set(MAIN_SUITES))
+
+
+def modes_of(records: list[dict]) -> list[str]:
+    """The modes present, in fuse.MODES order (none first)."""
+    from bridgelang.fuse import MODES
+
+    present = {r["mode"] for r in records}
+    return [m for m in MODES if m in present] + sorted(present - set(MODES))
+
+
 def rates_by(records: list[dict], keys: tuple[str, ...]) -> dict[tuple, Rate]:
     wins, trials = defaultdict(int), defaultdict(int)
     for r in records:
@@ -23,7 +39,9 @@ def suite_mode_table(records: list[dict]) -> str:
     errors = defaultdict(int)
     for r in records:
         errors[(r["suite"], r["mode"])] += r["status"] != "ok"
-    for (suite, mode), rate in rates_by(records, ("suite", "mode")).items():
+    rates = rates_by(records, ("suite", "mode"))
+    order = {k: (suites_of(records).index(k[0]), modes_of(records).index(k[1])) for k in rates}
+    for (suite, mode), rate in sorted(rates.items(), key=lambda kv: order[kv[0]]):
         lo, hi = rate.interval
         rows.append([suite, mode, f"{rate.successes}/{rate.trials}", f"{100 * rate.value:.1f}%",
                      f"[{100 * lo:.1f}, {100 * hi:.1f}]", errors[(suite, mode)]])
