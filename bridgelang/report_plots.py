@@ -48,9 +48,9 @@ def _suite_bars(plt, records, suites, modes, path: Path) -> Path:
             err[1].append(max(0.0, 100 * (hi - rate.value)))
         ax.bar(xs, ys, width, yerr=err, capsize=3, label=mode)
     ax.set_xticks(range(len(suites)), suites)
-    ax.set_ylabel("success rate (%) with 95% Wilson interval")
     ax.set_ylim(0, 105)
-    ax.legend(fontsize=8, ncols=min(len(modes), 6))
+    ax.set_ylabel("success (%), 95% Wilson whiskers")
+    ax.legend(fontsize=8, ncols=min(len(modes), 6), loc="upper center", bbox_to_anchor=(0.5, -0.12))
     ax.set_title("Success by suite and mode")
     return _save(plt, fig, path)
 
@@ -61,12 +61,15 @@ def _fix_break(plt, records, modes, path: Path) -> Path:
     for ax, mode in zip(axes[0], modes):
         p = pair(ref, outcomes(records, mode))
         grid = [[p.both, p.breaks], [p.fixes, p.neither]]
-        ax.imshow(grid, cmap="Blues")
+        ax.imshow(grid, cmap="Blues", vmin=0, vmax=max(1, p.n))
         for (y, x), label in zip([(0, 0), (0, 1), (1, 0), (1, 1)], ["both", "breaks", "fixes", "neither"]):
-            ax.text(x, y, f"{label}\n{grid[y][x]}", ha="center", va="center", fontsize=9,
-                    color="darkred" if label == "breaks" else "black")
-        ax.set_xticks([0, 1], [f"{mode} ok", f"{mode} fail"], fontsize=8)
-        ax.set_yticks([0, 1], ["none ok", "none fail"], fontsize=8)
+            dark = grid[y][x] > 0.6 * p.n  # white text on the dark cells
+            ax.text(x, y, f"{label}\n{grid[y][x]}", ha="center", va="center", fontsize=9, fontweight="bold",
+                    color="white" if dark else ("darkred" if label == "breaks" else "black"))
+        ax.set_xticks([0, 1], ["success", "failure"], fontsize=8)
+        ax.set_yticks([0, 1], ["success", "failure"], fontsize=8)
+        ax.set_xlabel(f"with {mode}", fontsize=8)
+        ax.set_ylabel("with none", fontsize=8)
         ax.set_title(f"{mode} vs none (n={p.n})", fontsize=9)
     fig.suptitle("Fixes and breaks on identical cases", fontsize=10)
     return _save(plt, fig, path)
@@ -80,6 +83,7 @@ def _failure_bars(plt, records, modes, path: Path) -> Path:
         ax.bar(modes, counts, bottom=bottom, label=fm)
         bottom = [b + c for b, c in zip(bottom, counts)]
     ax.set_ylabel("failed episodes")
+    ax.yaxis.get_major_locator().set_params(integer=True)
     ax.set_title("Failure modes by fusion mode")
     ax.legend(fontsize=8)
     return _save(plt, fig, path)
