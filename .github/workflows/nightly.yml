@@ -1,8 +1,11 @@
 # Nightly regression gate for a user's CI: plays libero_goal on the embedded default (scripted
 # reference policy + scene planner) and gates it against the committed recorded baseline
 # (baselines/recorded/scripted__scene__none+cleaned__libero_goal.json). The job fails on a
-# significant regression (exact McNemar on paired cases, Holm-corrected, minimum effect 5 points),
-# on an error rate above 2%, or - the policy being deterministic - on any flipped episode.
+# significant regression (exact McNemar on paired cases, Holm-corrected, minimum effect 5 points)
+# or on an error rate above 2%. Not --strict: the scripted policy is deterministic but LIBERO is
+# not quite - every reset re-samples the fixtures' positions (stove, cabinet: about 1 cm) from the
+# global RNG and the previous placement, so a case replays with slightly different fixtures
+# depending on how many resets its env has done (step counts differ, outcomes rarely).
 # To gate a VLA instead, change --policy/--planner and commit that configuration's baseline first
 # (a missing baseline is written by the first gated run, which fails on purpose).
 name: nightly-gate
@@ -32,7 +35,7 @@ jobs:
         run: make setup
       - name: Play libero_goal and gate it
         run: >
-          .venv/bin/pytest bench -k libero_goal -n 2 --gate --strict
+          .venv/bin/pytest bench -k libero_goal -n 2 --gate
           --run-id nightly-${{ github.run_id }}
       - name: Report
         if: always()
