@@ -73,6 +73,20 @@ def baseline_path(root: Path, key: BaselineKey) -> Path:
     return Path(root) / "recorded" / key.filename()
 
 
+def find_baseline(root: Path, key: BaselineKey) -> Path | None:
+    """The baseline for ``key``: its own file, else one of the same policy, planner and suite
+    whose modes include all of the key's (the same cases, more modes), the smallest such."""
+    exact = baseline_path(root, key)
+    if exact.exists():
+        return exact
+    wider = []
+    for path in (Path(root) / "recorded").glob(f"{key.policy}__{key.planner}__*__{key.suite}.json"):
+        modes = path.name[len(f"{key.policy}__{key.planner}__"):-len(f"__{key.suite}.json")].split("+")
+        if set(key.modes) <= set(modes):
+            wider.append((len(modes), path.name, path))
+    return min(wider)[2] if wider else None
+
+
 def make_baseline(key: BaselineKey, records: list[dict], run_meta: dict) -> dict:
     """The baseline document for ``key`` from a run's records (that suite, those modes)."""
     chosen = {}

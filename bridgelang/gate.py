@@ -180,19 +180,19 @@ def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: Gate
     result = GateResult(settings, error_failures=error_failures(run, settings))
     base_all = []
     for key in bl.keys_of_run(run, meta["config"]):
-        path = bl.baseline_path(baselines_dir, key)
-        exists = path.exists()
-        if force_regen or not exists:
-            old = bl.read_baseline(path) if exists else None
-            doc = bl.make_baseline(key, run, meta)
-            bl.write_baseline(path, doc)
-            diff = bl.diff_text(path, bl.diff_baselines(old, doc))
-            if force_regen:
-                result.regenerated.append(diff)
-            else:
-                result.missing.append(f"no baseline for {key.filename()}; wrote {path} from run {meta['run_id']} "
-                                      "(review and commit it, then rerun)")
+        own = bl.baseline_path(baselines_dir, key)
+        if force_regen:
+            result.regenerated.append(_write_baseline(own, key, run, meta))
             continue
+        path = bl.find_baseline(baselines_dir, key)
+        if path is None:
+            _write_baseline(own, key, run, meta)
+            result.missing.append(f"no baseline for {key.filename()}; wrote {own} from run {meta['run_id']} "
+                                  "(review and commit it, then rerun)")
+            continue
+        if path != own:
+            result.notes.append(f"{key.suite}: no baseline of its own for modes {'+'.join(key.modes)}; "
+                                f"compared with the same cases in {path.name}")
         doc = bl.read_baseline(path)
         _check_protocol(path, doc, meta)
         theirs, ours = doc["config"].get("policy_options", {}), meta["config"].get("policy_options", {})
@@ -204,6 +204,14 @@ def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: Gate
         result.comparisons = compare(base_all, run_in_base, settings)
         result.flipped = flipped_episodes(base_all, run_in_base)
     return result
+
+
+def _write_baseline(path: Path, key: bl.BaselineKey, run: list[dict], meta: dict) -> str:
+    """Write ``key``'s baseline from the run; returns what changed against the old file."""
+    old = bl.read_baseline(path) if path.exists() else None
+    doc = bl.make_baseline(key, run, meta)
+    bl.write_baseline(path, doc)
+    return bl.diff_text(path, bl.diff_baselines(old, doc))
 
 
 def _check_protocol(path: Path, doc: dict, meta: dict) -> None:

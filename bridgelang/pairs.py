@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 from bridgelang.fuse import MODES
 from bridgelang.stats import Rate, mcnemar_exact
+from bridgelang.summary import suites_of
 
 ALL = "all suites"
 
@@ -85,7 +86,7 @@ def asymmetry(records: list[dict], reference_mode: str = "none") -> list[Asymmet
     """Every other mode against ``reference_mode`` on identical cases, per suite and over all."""
     present = {r["mode"] for r in records} - {reference_mode}
     modes = [m for m in MODES if m in present] + sorted(present - set(MODES))
-    suites = sorted({r["suite"] for r in records})
+    suites = suites_of(records)
     ref = outcomes(records, reference_mode)
     rows = []
     for mode in modes:

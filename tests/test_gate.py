@@ -175,3 +175,14 @@ def test_the_nightly_workflow_runs_a_valid_gated_bench_command(tmp_path):
     assert "100 tests collected" in out.stdout or "100/" in out.stdout
     baseline = ROOT / "baselines" / "recorded" / "scripted__scene__none+cleaned__libero_goal.json"
     assert baseline.exists(), "the nightly gate needs the committed baseline of its configuration"
+
+
+def test_a_baseline_with_more_modes_serves_a_run_of_fewer(tmp_path):
+    baselines = tmp_path / "baselines"
+    six = {**CONFIG, "modes": ["none", "cleaned", "raw", "full", "random", "common_action"]}
+    gate_run(write_run(tmp_path, "six", usual, config=six), baselines)
+    result = gate_run(write_run(tmp_path, "two", lambda t, i, m: usual(t, i, m) and t != 2), baselines)
+    assert not result.missing and result.failed and "libero_goal t02 [cleaned]" in {c.scope for c in result.regressions}
+    assert any("compared with the same cases in scripted__scene__none+cleaned+raw+full+random+common_action" in n
+               for n in result.notes)
+    assert {c.mode for c in result.comparisons} == {"none", "cleaned"}
