@@ -60,7 +60,7 @@ class Comparison:
     def text(self) -> str:
         pairs = f", {self.breaks} breaks vs {self.fixes} fixes" if self.test == "mcnemar" else ""
         return (f"{self.scope}: {100 * self.base.value:.1f}% -> {100 * self.run.value:.1f}% "
-                f"({-100 * self.drop:+.1f} points, n={self.base.trials}/{self.run.trials}{pairs}; "
+                f"({0.0 - 100 * self.drop:+.1f} points, n={self.base.trials}/{self.run.trials}{pairs}; "
                 f"{self.test} p={self.p:.3g}, Holm-adjusted p={self.p_adjusted:.3g})")
 
 
@@ -91,7 +91,10 @@ class GateResult:
         out += [f"  {c.text()}" for c in self.comparisons if c.task_id is None and not c.regressed]
         out += [f"baseline regenerated: {m}" for m in self.regenerated]
         out += [f"MISSING BASELINE: {m}" for m in self.missing]
-        out += [f"REGRESSION {c.text()}" for c in self.regressions]
+        for c in self.regressions:
+            out.append(f"REGRESSION {c.text()}")
+            if c.task_id is None:
+                out += self._task_detail(c)
         out += [f"ERROR RATE {m}" for m in self.error_failures]
         if self.flipped:
             label = "FLIPPED" if s.strict else "flipped (not gated without --strict)"
@@ -99,6 +102,14 @@ class GateResult:
                     + (" ..." if len(self.flipped) > 12 else "")]
         out.append("gate: FAILED" if self.failed else "gate: passed")
         return out
+
+    def _task_detail(self, suite: Comparison, most: int = 6) -> list[str]:
+        """Where a suite's loss came from: its tasks that lost the most (each may be below significance alone)."""
+        tasks = [c for c in self.comparisons if c.task_id is not None and c.mode == suite.mode
+                 and (suite.suite == "all suites" or c.suite == suite.suite) and c.drop > 0]
+        tasks.sort(key=lambda c: (-c.drop, c.suite, c.task_id))
+        return [f"    from {c.suite} t{c.task_id:02d}: {100 * c.base.value:.0f}% -> {100 * c.run.value:.0f}% "
+                f"(n={c.run.trials}, Holm-adjusted p={c.p_adjusted:.3g})" for c in tasks[:most]]
 
     def as_record(self) -> dict:
         return {"settings": asdict(self.settings), "failed": self.failed, "missing": self.missing,
