@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from bridgelang import baselines as bl
-from bridgelang.pairs import flips, outcomes, pair
+from bridgelang.pairs import ALL, flips, outcomes, pair
 from bridgelang.stats import ALPHA, Rate, fisher_one_sided, holm, mcnemar_one_sided
 
 
@@ -37,7 +37,7 @@ class GateSettings:
 @dataclass
 class Comparison:
     mode: str
-    suite: str  # a suite or "all suites"
+    suite: str  # a suite or ALL
     task_id: int | None  # None for a suite or all suites
     test: str  # "mcnemar" (paired) or "fisher" (unpaired)
     base: Rate
@@ -106,7 +106,7 @@ class GateResult:
     def _task_detail(self, suite: Comparison, most: int = 6) -> list[str]:
         """Where a suite's loss came from: its tasks that lost the most (each may be below significance alone)."""
         tasks = [c for c in self.comparisons if c.task_id is not None and c.mode == suite.mode
-                 and (suite.suite == "all suites" or c.suite == suite.suite) and c.drop > 0]
+                 and (suite.suite == ALL or c.suite == suite.suite) and c.drop > 0]
         tasks.sort(key=lambda c: (-c.drop, c.suite, c.task_id))
         return [f"    from {c.suite} t{c.task_id:02d}: {100 * c.base.value:.0f}% -> {100 * c.run.value:.0f}% "
                 f"(n={c.run.trials}, Holm-adjusted p={c.p_adjusted:.3g})" for c in tasks[:most]]
@@ -125,7 +125,7 @@ def compare(base: list[dict], run: list[dict], settings: GateSettings) -> list[C
         b_mode = [r for r in base if r["mode"] == mode]
         r_mode = [r for r in run if r["mode"] == mode]
         suites = sorted({r["suite"] for r in r_mode})
-        scopes = [("all suites", None)] if len(suites) > 1 else []
+        scopes = [(ALL, None)] if len(suites) > 1 else []
         scopes += [(s, None) for s in suites]
         scopes += sorted({(r["suite"], r["task_id"]) for r in r_mode})
         for suite, task in scopes:
@@ -133,12 +133,12 @@ def compare(base: list[dict], run: list[dict], settings: GateSettings) -> list[C
     comparisons = [c for c in comparisons if c.base.trials]
     for c, p_adj in zip(comparisons, holm([c.p for c in comparisons], settings.alpha)):
         c.p_adjusted = p_adj
-        c.regressed = p_adj < settings.alpha and c.drop >= settings.min_effect
+        c.regressed = p_adj < settings.alpha and c.drop >= settings.min_effect - 1e-12  # 1e-12: 0.7 - 0.65 < 0.05 in floats
     return comparisons
 
 
 def _in(records: list[dict], suite: str, task: int | None) -> list[dict]:
-    return [r for r in records if (suite == "all suites" or r["suite"] == suite) and (task is None or r["task_id"] == task)]
+    return [r for r in records if (suite == ALL or r["suite"] == suite) and (task is None or r["task_id"] == task)]
 
 
 def _compare_scope(mode, suite, task, base: list[dict], run: list[dict]) -> Comparison:
