@@ -31,3 +31,27 @@ def test_an_exception_ends_the_episode_as_an_error_with_its_reason():
     assert rec.error.startswith("RuntimeError: simulator exploded (stand-in)")
     assert rec.wall_s >= rec.sim_s >= 0
     assert rec.trajectory["steps_seen"] == 10  # the actions sent before the error are kept
+
+
+class _CameraEnv(FakeEnv):
+    """The stand-in env with a camera switch, to see when the rollout turns rendering off."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.switches = []
+
+    def set_cameras(self, on):
+        self.switches.append((on, self.t))
+
+
+def test_rendering_stops_after_the_first_frame_unless_the_policy_needs_images():
+    env, seen = _CameraEnv(), []
+    run_episode(env, FakePolicy(), record(max_steps=5), get_protocol("openvla"), instruct=lambda e, r: seen.append(e.t))
+    assert seen == [10] and env.switches == [(False, 10)]  # after the plan on the settled frame, before any action
+
+    class SeeingPolicy(FakePolicy):
+        info = FakePolicy.info.__class__("seeing", "vla", needs_cameras=True, privileged=False, deterministic=False)
+
+    env = _CameraEnv()
+    run_episode(env, SeeingPolicy(), record(max_steps=5), get_protocol("openvla"))
+    assert env.switches == []

@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytestmark = pytest.mark.sim
@@ -133,3 +134,23 @@ def test_gate_flags_a_planted_regression_and_passes_the_unchanged_rerun(tmp_path
     frozen = [json.loads(x)["trajectory"] for x in (tmp_path / "planted" / "episodes.jsonl").read_text().splitlines()]
     assert all(t["tail_path_m"] < 0.01 for t in frozen)  # the arm stopped: labelled frozen
     assert "failure modes of 8 failed episodes: frozen 8" in planted.stdout
+
+
+def test_cameras_render_the_first_frame_then_stop_until_the_next_reset():
+    from bridgelang.envs.libero_env import LiberoEnv
+    from bridgelang.envs.suites import get_task
+
+    with LiberoEnv(get_task("libero_goal", 8), cameras=True, camera_size=64) as env:
+        env.reset(0)
+        env.step([0, 0, 0, 0, 0, 0, -1])
+        first = env.observation("t", privileged=False).images
+        assert sorted(first) == ["agentview", "robot0_eye_in_hand"] and first["agentview"].shape == (64, 64, 3)
+        assert first["agentview"].std() > 1  # a real picture, not a blank buffer
+        env.set_cameras(False)
+        env.step([0, 0, 0, 0, 0, 0, -1])
+        assert env.observation("t", privileged=False).images == {}
+        env.reset(0)  # back on for the next episode's first frame
+        env.step([0, 0, 0, 0, 0, 0, -1])
+        again = env.observation("t", privileged=False).images["agentview"]
+        # the same scene; not pixel-equal, since LIBERO re-samples the fixtures (~1 cm) at every reset
+        assert again.shape == (64, 64, 3) and np.abs(again.astype(int) - first["agentview"].astype(int)).mean() < 12

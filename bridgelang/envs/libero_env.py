@@ -1,8 +1,9 @@
 """One LIBERO env for one task, reused across that task's episodes.
 
-Cameras are turned on only when the policy needs images: without them an env steps roughly
-15x faster on a CPU. With cameras the protocol's agentview + wrist views are rendered at
-256x256 and rotated 180 degrees (MuJoCo renders upside down).
+Cameras are built only when the policy or the planner needs images: without them an env steps
+roughly 15x faster on a CPU. With cameras the protocol's agentview + wrist views are rendered at
+256x256 and rotated 180 degrees (MuJoCo renders upside down). ``set_cameras(False)`` stops the
+rendering until the next reset: a planner needs only the first frame.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class LiberoEnv:
         self._init_states = init_states(task.suite, task.task_id)
         self._scene: SceneView | None = None
         self._raw: dict = {}
+        self._rendering = cameras
 
     @property
     def n_init_states(self) -> int:
@@ -56,10 +58,19 @@ class LiberoEnv:
             raise ValueError(
                 f"init state {init_state} out of range for {self.task.key}: expected 0..{self.n_init_states - 1}"
             )
+        self.set_cameras(True)  # robosuite keeps an observable's enabled flag across resets
         self._env.reset()
         self._raw = self._env.set_init_state(self._init_states[init_state])
         self._scene = SceneView(self._env)  # hard resets rebuild the model: ids may change
         return self._raw
+
+    def set_cameras(self, on: bool) -> None:
+        """Render the cameras at every step (on) or not at all (off) until the next reset."""
+        if not self.cameras or on == self._rendering:
+            return
+        for name in CAMERAS:
+            self._env.env.modify_observable(f"{name}_image", "enabled", on)
+        self._rendering = on
 
     def step(self, action) -> dict:
         action = np.asarray(action, dtype=np.float64)
@@ -80,8 +91,8 @@ class LiberoEnv:
     def observation(self, instruction: str, *, privileged: bool) -> Observation:
         raw = self._raw
         images = {}
-        if self.cameras:
-            images = {name: raw[f"{name}_image"][::-1, ::-1].copy() for name in CAMERAS}
+        if self.cameras and self._rendering:
+            images = {name: raw[f"{name}_image"][::-1, ::-1].copy() for name in CAMERAS if f"{name}_image" in raw}
         return Observation(
             instruction=instruction,
             eef_pos=np.asarray(raw["robot0_eef_pos"]),
