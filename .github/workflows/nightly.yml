@@ -24,6 +24,9 @@ jobs:
       OMP_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"
       OPENBLAS_NUM_THREADS: "1"
+      # the lock pins torch==2.13.0 (used by the hf planner and the tests, not by the bench);
+      # PyTorch's CPU index keeps pip from pulling the multi-GB CUDA build
+      PIP_EXTRA_INDEX_URL: https://download.pytorch.org/whl/cpu
     steps:
       - uses: actions/checkout@v4
       - uses: actions/setup-python@v5
