@@ -37,15 +37,18 @@ def published_tables(root: Path = DEFAULT_DIR) -> dict:
     return data
 
 
+def published_row(tables: dict, table: str, field_name: str, value: str) -> dict | None:
+    """The row of a published table whose ``mode`` (T1-T3) or ``planner`` (T4) is ``value``."""
+    rows = tables["tables"].get(table, {}).get("rows", [])
+    return next((row for row in rows if row.get(field_name) == value), None)
+
+
 def published_rate(tables: dict, table: str, suite: str, *, mode: str | None = None, planner: str | None = None):
     """The published percentage for (table, row, suite), or None if the paper has no such cell."""
-    suites = tables["suites"]
-    if suite not in suites:
+    row = published_row(tables, table, "mode", mode) if mode is not None else published_row(tables, table, "planner", planner)
+    if row is None or suite not in tables["suites"]:
         return None
-    for row in tables["tables"][table]["rows"]:
-        if (mode is not None and row.get("mode") == mode) or (planner is not None and row.get("planner") == planner):
-            return row["rates"][suites.index(suite)]
-    return None
+    return row["rates"][tables["suites"].index(suite)]
 
 
 # -- recorded -------------------------------------------------------------------------------
@@ -158,18 +161,17 @@ def diff_text(path: Path, diff: dict) -> str:
             f"{len(diff['flipped'])} flipped" + (f": {flips}{more}" if flips else ""))
 
 
+def regenerate(path: Path, key: BaselineKey, records: list[dict], run_meta: dict) -> str:
+    """Write ``key``'s baseline at ``path`` from a run; returns what changed against the old file."""
+    old = read_baseline(path) if path.exists() else None
+    new = make_baseline(key, records, run_meta)
+    write_baseline(path, new)
+    return diff_text(path, diff_baselines(old, new))
+
+
 def update_from_run(run_dir: Path, root: Path = DEFAULT_DIR) -> list[str]:
     """Write (or overwrite) the baselines of a recorded run; returns one diff line per file."""
-    from bridgelang.results import read_records
+    from bridgelang.results import read_run
 
-    run_dir = Path(run_dir)
-    meta = json.loads((run_dir / "run.json").read_text())
-    records = read_records(run_dir / "episodes.jsonl")
-    lines = []
-    for key in keys_of_run(records, meta["config"]):
-        path = baseline_path(root, key)
-        old = read_baseline(path) if path.exists() else None
-        new = make_baseline(key, records, meta)
-        write_baseline(path, new)
-        lines.append(diff_text(path, diff_baselines(old, new)))
-    return lines
+    meta, records = read_run(run_dir)
+    return [regenerate(baseline_path(root, key), key, records, meta) for key in keys_of_run(records, meta["config"])]

@@ -179,25 +179,19 @@ def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: Gate
     that a baseline is never created silently. ``force_regen`` overwrites the baselines instead
     and reports what changed.
     """
-    from bridgelang.results import read_records
+    from bridgelang.results import read_run
 
-    run_dir = Path(run_dir)
-    meta_path, records_path = run_dir / "run.json", run_dir / "episodes.jsonl"
-    for path in (meta_path, records_path):
-        if not path.exists():
-            raise FileNotFoundError(f"{path} not found: expected a run directory written by `pytest bench` (reports/<run-id>)")
-    meta = json.loads(meta_path.read_text())
-    run = read_records(records_path)
+    meta, run = read_run(run_dir)
     result = GateResult(settings, error_failures=error_failures(run, settings))
     base_all = []
     for key in bl.keys_of_run(run, meta["config"]):
         own = bl.baseline_path(baselines_dir, key)
         if force_regen:
-            result.regenerated.append(_write_baseline(own, key, run, meta))
+            result.regenerated.append(bl.regenerate(own, key, run, meta))
             continue
         path = bl.find_baseline(baselines_dir, key)
         if path is None:
-            _write_baseline(own, key, run, meta)
+            bl.regenerate(own, key, run, meta)
             result.missing.append(f"no baseline for {key.filename()}; wrote {own} from run {meta['run_id']} "
                                   "(review and commit it, then rerun)")
             continue
@@ -215,14 +209,6 @@ def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: Gate
         result.comparisons = compare(base_all, run_in_base, settings)
         result.flipped = flipped_episodes(base_all, run_in_base)
     return result
-
-
-def _write_baseline(path: Path, key: bl.BaselineKey, run: list[dict], meta: dict) -> str:
-    """Write ``key``'s baseline from the run; returns what changed against the old file."""
-    old = bl.read_baseline(path) if path.exists() else None
-    doc = bl.make_baseline(key, run, meta)
-    bl.write_baseline(path, doc)
-    return bl.diff_text(path, bl.diff_baselines(old, doc))
 
 
 def _check_protocol(path: Path, doc: dict, meta: dict) -> None:

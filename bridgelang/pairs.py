@@ -13,9 +13,8 @@ import math
 from collections import defaultdict
 from dataclasses import dataclass
 
-from bridgelang.fuse import MODES
 from bridgelang.stats import Rate, mcnemar_exact
-from bridgelang.summary import suites_of
+from bridgelang.summary import modes_of, suites_of
 
 ALL = "all suites"
 
@@ -27,6 +26,10 @@ def case_key(record: dict) -> tuple:
 def succeeded(record: dict) -> bool:
     """An episode that ended in an error counts as a failure."""
     return bool(record["success"]) and record.get("status", "ok") == "ok"
+
+
+def success_rate(records: list[dict]) -> Rate:
+    return Rate(sum(succeeded(r) for r in records), len(records))
 
 
 def outcomes(records: list[dict], mode: str) -> dict[tuple, bool]:
@@ -84,8 +87,7 @@ class AsymmetryRow:
 
 def asymmetry(records: list[dict], reference_mode: str = "none") -> list[AsymmetryRow]:
     """Every other mode against ``reference_mode`` on identical cases, per suite and over all."""
-    present = {r["mode"] for r in records} - {reference_mode}
-    modes = [m for m in MODES if m in present] + sorted(present - set(MODES))
+    modes = [m for m in modes_of(records) if m != reference_mode]
     suites = suites_of(records)
     ref = outcomes(records, reference_mode)
     rows = []

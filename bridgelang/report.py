@@ -20,9 +20,8 @@ from tabulate import tabulate
 
 from bridgelang import baselines as bl
 from bridgelang.failure_modes import DEFAULT_THRESHOLDS, FAILURE_MODES, failure_counts
-from bridgelang.pairs import ALL, asymmetry, ratio_text, succeeded
-from bridgelang.results import read_records
-from bridgelang.stats import Rate
+from bridgelang.pairs import ALL, asymmetry, ratio_text, success_rate
+from bridgelang.results import read_run
 from bridgelang.summary import modes_of, suites_of
 
 LAYOUTS = {  # table -> (title, our modes in row order)
@@ -53,12 +52,8 @@ class Table:
                 f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>{note}</section>")
 
 
-def _rate(records: list[dict]) -> Rate:
-    return Rate(sum(succeeded(r) for r in records), len(records))
-
-
 def _cell(records: list[dict]) -> str:
-    return _rate(records).percent() if records else "-"
+    return success_rate(records).percent() if records else "-"
 
 
 def paper_table(key: str, records: list[dict], published: dict, planners: list[str] | None = None) -> Table | None:
@@ -81,7 +76,7 @@ def paper_table(key: str, records: list[dict], published: dict, planners: list[s
     for field_name, value in rows_by:
         mine = [r for r in chosen if r[field_name] == value]
         row = [value] + [_cell([r for r in mine if r["suite"] == s]) for s in suites] + ([_cell(mine)] if pooled else [])
-        paper_row = _published_row(published, key, field_name, value)
+        paper_row = bl.published_row(published, key, field_name, value)
         if paper_row:
             row += [f"{paper_row['rates'][published['suites'].index(s)]:.1f}%" for s in paper_suites]
             row.append(f"{paper_row['avg']:.2f}%")
@@ -91,13 +86,6 @@ def paper_table(key: str, records: list[dict], published: dict, planners: list[s
     note = (f"Ours: rate [95% Wilson] n = episodes. Published: {published['source']}; "
             f"{published['episodes_per_suite']} episodes per suite, OpenVLA policy - not the same policy or planner as ours.")
     return Table(key, title, headers, rows, note)
-
-
-def _published_row(published: dict, key: str, field_name: str, value: str) -> dict | None:
-    table = published["tables"].get(key)
-    if table is None:
-        return None
-    return next((row for row in table["rows"] if row.get(field_name) == value), None)
 
 
 def asymmetry_table(records: list[dict]) -> Table | None:
@@ -157,12 +145,9 @@ def load_runs(run_dirs: list[Path], suites: list[str] | None = None) -> tuple[li
     """The runs' records (only ``suites`` when given) and their run.json metadata."""
     records, metas = [], []
     for run_dir in run_dirs:
-        path = Path(run_dir) / "episodes.jsonl"
-        if not path.exists():
-            raise FileNotFoundError(f"{path} not found: expected a run directory written by `pytest bench` (reports/<run-id>)")
-        records += read_records(path)
-        meta = Path(run_dir) / "run.json"
-        metas.append(json.loads(meta.read_text()) if meta.exists() else {"run_id": Path(run_dir).name})
+        meta, run = read_run(run_dir, need_meta=False)
+        records += run
+        metas.append(meta or {"run_id": Path(run_dir).name})
     if suites:
         records = [r for r in records if r["suite"] in suites]
     if not records:

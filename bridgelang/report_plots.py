@@ -6,8 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from bridgelang.failure_modes import FAILURE_MODES, failure_counts
-from bridgelang.pairs import outcomes, pair, succeeded
-from bridgelang.stats import Rate
+from bridgelang.pairs import outcomes, pair, success_rate
 from bridgelang.summary import modes_of, suites_of
 
 
@@ -40,7 +39,7 @@ def _suite_bars(plt, records, suites, modes, path: Path) -> Path:
             rs = [r for r in records if r["suite"] == suite and r["mode"] == mode]
             if not rs:
                 continue
-            rate = Rate(sum(succeeded(r) for r in rs), len(rs))
+            rate = success_rate(rs)
             lo, hi = rate.interval
             xs.append(j + i * width - 0.4 + width / 2)
             ys.append(100 * rate.value)

@@ -120,6 +120,17 @@ def append_jsonl(path: Path, line: str) -> None:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
+def read_run(run_dir: Path, *, need_meta: bool = True) -> tuple[dict | None, list[dict]]:
+    """A run directory's run.json (None when absent and not needed) and its records."""
+    run_dir = Path(run_dir)
+    meta_path, records_path = run_dir / "run.json", run_dir / "episodes.jsonl"
+    for path in (records_path, meta_path) if need_meta else (records_path,):
+        if not path.exists():
+            raise FileNotFoundError(f"{path} not found: expected a run directory written by `pytest bench` (reports/<run-id>)")
+    meta = json.loads(meta_path.read_text()) if meta_path.exists() else None
+    return meta, read_records(records_path)
+
+
 def read_records(path: Path) -> list[dict]:
     """Read a run's records; a torn or corrupt line is an error that names the line."""
     out = []

@@ -59,7 +59,7 @@ def _play(env, policy, record, protocol, sim: Timer, pol: Timer, plan: Timer, in
     if instruct is not None:
         with plan:
             instruct(env, record)
-    if not policy.info.needs_cameras and hasattr(env, "set_cameras"):
+    if not policy.info.needs_cameras:
         env.set_cameras(False)  # the planner has had its first frame; rendering costs ~170 ms a step
     privileged = policy.info.privileged
     with pol:

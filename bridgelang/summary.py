@@ -40,8 +40,8 @@ def suite_mode_table(records: list[dict]) -> str:
     for r in records:
         errors[(r["suite"], r["mode"])] += r["status"] != "ok"
     rates = rates_by(records, ("suite", "mode"))
-    order = {k: (suites_of(records).index(k[0]), modes_of(records).index(k[1])) for k in rates}
-    for (suite, mode), rate in sorted(rates.items(), key=lambda kv: order[kv[0]]):
+    suites, modes = suites_of(records), modes_of(records)
+    for (suite, mode), rate in sorted(rates.items(), key=lambda kv: (suites.index(kv[0][0]), modes.index(kv[0][1]))):
         lo, hi = rate.interval
         rows.append([suite, mode, f"{rate.successes}/{rate.trials}", f"{100 * rate.value:.1f}%",
                      f"[{100 * lo:.1f}, {100 * hi:.1f}]", errors[(suite, mode)]])

@@ -67,6 +67,9 @@ class FakeEnv:
     def success(self):
         return self.succeed_at is not None and self.t >= self.succeed_at
 
+    def set_cameras(self, on):  # the stand-in has no cameras
+        pass
+
     def observation(self, instruction, *, privileged):
         # the fields the rollout reads; the hand drifts 1 mm a step along x
         return SimpleNamespace(instruction=instruction, t=self.t, eef_pos=np.array([0.001 * self.t, 0.0, 1.0]))
