@@ -166,6 +166,15 @@ class SceneView:
     def eef_rotation(self) -> np.ndarray:
         return self._env.sim.data.site_xmat[self._env.robots[0].eef_site_id].reshape(3, 3).copy()
 
+    def wrist_joint(self) -> tuple[float, float, float]:
+        """(angle, lower limit, upper limit) of the arm's last joint, the one that turns the hand
+        about its pointing axis: a turn asked for past its limit stalls the whole arm."""
+        robot = self._env.robots[0]
+        name = robot.robot_joints[-1]
+        jid = self._env.sim.model.joint_name2id(name)
+        lo, hi = self._env.sim.model.jnt_range[jid]
+        return float(self._env.sim.data.qpos[robot._ref_joint_pos_indexes[-1]]), float(lo), float(hi)
+
     def gripper_qpos(self) -> np.ndarray:
         robot = self._env.robots[0]
         return np.array([self._env.sim.data.qpos[i] for i in robot._ref_gripper_joint_pos_indexes])

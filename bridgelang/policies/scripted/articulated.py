@@ -19,7 +19,8 @@ log = logging.getLogger("bridgelang.scripted")
 # Hand horizontal, pointing world -y, fingers closing along world z: the hand pointing down
 # with yaw pi, pitched a quarter turn about world x. The arm reaches the handles comfortably in
 # this pose, and a pure pitch brings it back to pointing down (``BACK_DOWN``) afterwards.
-BACK_DOWN = m.down(np.pi)
+HANDLE_YAW = np.pi  # of the pointing-down hand, before the pitch
+BACK_DOWN = m.down(HANDLE_YAW)
 FACING_MINUS_Y = m.rot_x(-np.pi / 2) @ BACK_DOWN
 DRAWER_OPEN_Q = -0.145  # LIBERO's Open is q < -0.14
 DRAWER_PULL = 0.19  # m pulled: a little past the travel, the hand slips along the handle
@@ -61,6 +62,23 @@ def front_inner(scene, joint: str) -> float:
     return min(float(c @ out) for c in (front.lo, front.hi))
 
 
+def turn_to_face(scene, out: np.ndarray, pos):
+    """Turn the pointing-down hand to ``facing(out)`` while heading for ``pos``: the wrist's half
+    turn the way its joint has room for, and the pitch to horizontal, both at once. Asked for
+    in one go, the half turn is ambiguous, and the way that runs the wrist into its limit drags
+    the arm up and away (libero_goal t03, after the bowl was moved aside)."""
+    theta = float(np.arctan2(-out[0], out[1]))
+    y0 = m.hand_yaw(scene)
+    turn = m.yaw_turn(scene, theta + HANDLE_YAW)
+    tilt = m.rot_z(theta) @ m.rot_x(-np.pi / 2)
+
+    def path(t: float) -> np.ndarray:  # pitch about the axis across ``out``, yaw about the pointing axis
+        return m.rot_z(theta) @ m.rot_x(-t * np.pi / 2) @ m.rot_z(-theta) @ m.down(y0 + t * turn)
+
+    assert np.allclose(path(1.0), tilt @ BACK_DOWN, atol=1e-6)
+    yield from m.follow_rotations(scene, pos, path, m.OPEN, turned=max(abs(turn), np.pi / 2))
+
+
 def open_drawer(scene, fixture: str, level: str):
     joint = drawer_joint(scene, fixture, level)
     out = open_direction(scene, joint)
@@ -71,49 +89,71 @@ def open_drawer(scene, fixture: str, level: str):
         h = handle_box(scene, joint).center
         here = scene.eef_pos()
         start = h + out * 0.14
+        yield from turn_to_face(scene, out, [start[0], start[1], max(here[2], h[2] + 0.08)])
         yield from m.move(scene, [start[0], start[1], max(here[2], h[2] + 0.08)], rot, m.OPEN, tol=0.03, gain=1.5, max_steps=40)
         yield from m.move(scene, h + out * 0.12, rot, m.OPEN, tol=0.015, gain=1.5, max_steps=40)
-        yield from m.move(scene, h + out * 0.005, rot, m.OPEN, tol=0.008, speed=0.5, max_steps=30)
+        yield from m.move(scene, h + out * 0.005, rot, m.OPEN, tol=0.012, speed=0.7, max_steps=25)
         yield from m.hold(scene, rot, m.CLOSE, 10)
         pull = h + out * DRAWER_PULL
         for _ in range(50):  # pull until the drawer reads open, not until the hand arrives
             if scene.joint(joint) < DRAWER_OPEN_Q - 0.01:
                 break
-            yield m.action(scene, pull, rot, m.CLOSE, speed=0.35)
+            yield m.action(scene, pull, rot, m.CLOSE, speed=1.0)
         yield from m.hold(scene, rot, m.OPEN, 6)
-        away = scene.eef_pos() + out * 0.06
-        yield from m.move(scene, away, rot, m.OPEN, tol=0.03, max_steps=10)
-        # turn the hand back down in free space, above the drawer, before anything else
-        yield from m.move(scene, away + np.array([0.0, 0.0, 0.12]), back_down, m.OPEN, tol=0.03, rot_tol=0.15, max_steps=25)
+        # back off the handle and up, pitching the hand down in free space above the drawer
+        away = scene.eef_pos() + out * 0.06 + np.array([0.0, 0.0, 0.12])
+        yield from m.move(scene, away, back_down, m.OPEN, tol=0.03, rot_tol=0.15, gain=1.5, max_steps=12)
         log.debug("open %s: q %.3f", joint, scene.joint(joint))
     return scene.joint(joint) < DRAWER_OPEN_Q
 
 
-def close_drawer(scene, fixture: str, level: str):
-    """Push the drawer front back with a closed hand pointing down, fingers across the front.
+PUSH_ROLL = np.pi / 2  # fingers closing across the push: the hand's thin side leads
+PUSH_TILT = np.pi / 4  # pointing half-way between down and into the cabinet
 
-    Known limit: for a low drawer far from the robot the forearm rides over the cabinet's top
-    and stalls the push about halfway (libero_10 task 3); a horizontal hand does not fit above
-    the table there either.
+
+def pushing_pose(out: np.ndarray) -> tuple[np.ndarray, float]:
+    """(the hand tilted from pointing down to pointing half into the cabinet, against ``out``,
+    fingers closing across it; the yaw of the pointing-down hand it is a tilt away from)."""
+    theta = float(np.arctan2(out[0], -out[1]))  # rot_z(theta) takes +y to -out
+    return m.rot_z(theta) @ m.rot_x(PUSH_TILT) @ m.down(PUSH_ROLL), theta + PUSH_ROLL
+
+
+def close_drawer(scene, fixture: str, level: str):
+    """Push the drawer shut with the closed hand tilted into the cabinet, fingertips on the handle.
+
+    A hand pointing down cannot push a low drawer all the way: at the end of the push its
+    wrist would be inside the cabinet, above the drawer (libero_10 t03 stalled halfway that
+    way, 0/5). Pointing straight into the cabinet, the wrist's far end hits whatever stands
+    behind the hand (libero_10 t03's wine rack). Tilted half-way, the wrist stays in front of
+    the cabinet and above the table: 10/10 at init states 0-9.
     """
     joint = drawer_joint(scene, fixture, level)
     out = open_direction(scene, joint)
-    side = np.array([-out[1], out[0], 0.0])
-    rot = m.down(m.grasp_yaw(float(np.arctan2(-side[0], side[1]))))
+    rot, yaw = pushing_pose(out)
+    theta = yaw - PUSH_ROLL
     for _attempt in range(2):
         if scene.joint(joint) > 0.0:
             return True
-        h = handle_box(scene, joint).center
+        handle = handle_box(scene, joint)
+        face = handle.center + out * (float(handle.size @ np.abs(out)) / 2)  # the handle's outer face
+        ready = face + out * (m.FINGERTIP_BELOW_EEF + 0.03)
         here = scene.eef_pos()
-        start = h + out * 0.06
-        yield from m.move(scene, [start[0], start[1], max(here[2], h[2] + 0.12)], rot, m.CLOSE, tol=0.02, gain=1.5, max_steps=40)
-        yield from m.move(scene, start + np.array([0.0, 0.0, 0.01]), rot, m.CLOSE, tol=0.01, max_steps=30)
-        shut = h + out * (scene.joint(joint) - 0.03) + np.array([0.0, 0.0, 0.01])
+        y0 = m.hand_yaw(scene)
+        turn = m.yaw_turn(scene, yaw)
+
+        def path(t: float, y0=y0, turn=turn) -> np.ndarray:
+            return m.rot_z(theta) @ m.rot_x(t * PUSH_TILT) @ m.rot_z(-theta) @ m.down(y0 + t * turn)
+
+        above = [ready[0], ready[1], max(here[2], ready[2] + 0.12)]
+        yield from m.follow_rotations(scene, above, path, m.CLOSE, turned=max(abs(turn), np.pi / 2))
+        yield from m.move(scene, above, rot, m.CLOSE, tol=0.02, gain=1.5, max_steps=20)
+        yield from m.move(scene, ready, rot, m.CLOSE, tol=0.01, gain=1.5, max_steps=30)
+        shut = face - out * (-scene.joint(joint) + 0.03) - out * m.FINGERTIP_BELOW_EEF
         for _ in range(40):  # a full-scale goal: the push force grows with the goal error
             if scene.joint(joint) > 0.0:
                 break
             yield m.action(scene, shut, rot, m.CLOSE, speed=1.0, gain=2.0)
-        yield from m.move(scene, scene.eef_pos() + out * 0.06 + np.array([0.0, 0.0, 0.08]), rot, m.CLOSE, tol=0.03, max_steps=15)
+        yield from m.move(scene, scene.eef_pos() + out * 0.08, rot, m.CLOSE, tol=0.03, max_steps=15)
         log.debug("close %s: q %.3f", joint, scene.joint(joint))
     return scene.joint(joint) > 0.0
 

@@ -90,6 +90,46 @@ def rot_error(scene, rot: np.ndarray) -> float:
     return float(np.linalg.norm(axis_angle(rot @ scene.eef_rotation().T)))
 
 
+WRIST_MARGIN = 0.25  # rad kept from the wrist joint's limits when choosing a turn's direction
+TURN_RATE = 0.07  # rad per step: about as fast as the arm turns the hand (measured 0.065)
+
+
+def yaw_turn(scene, target_yaw: float) -> float:
+    """The signed yaw change that reaches ``target_yaw`` without running the wrist joint into
+    its limit. A half turn is ambiguous to the controller: asked for in one go it may take the
+    way that stalls at the limit (the hand then drags the arm up and away, libero_goal t03)."""
+    angle, lo, hi = scene.wrist_joint()
+    d = wrap(target_yaw - hand_yaw(scene))
+    options = sorted((d, d - 2 * np.pi * np.sign(d)), key=abs)
+    # the wrist joint turns against the hand's yaw: +yaw lowers the joint angle
+    fits = [o for o in options if lo + WRIST_MARGIN <= angle - o <= hi - WRIST_MARGIN]
+    return fits[0] if fits else options[0]
+
+
+def pinch_yaw(scene, yaw: float) -> float:
+    """The yaw to pinch at, of the two a half turn apart (a parallel gripper closes the same
+    either way). Near the start pose that is ``grasp_yaw``'s; a hand left turned round (a
+    drawer pulled with the hand horizontal) keeps the one its wrist is already near, instead
+    of turning half a turn back: that turn takes the arm ~50 steps."""
+    yaw = grasp_yaw(yaw)
+    now = hand_yaw(scene)
+    if abs(now) <= np.pi / 2 + 0.2:
+        return yaw
+    angle, lo, hi = scene.wrist_joint()
+    options = sorted((yaw, yaw + np.pi, yaw - np.pi), key=lambda y: abs(wrap(y - now)))
+    fits = [y for y in options if lo + WRIST_MARGIN <= angle - wrap(y - now) <= hi - WRIST_MARGIN]
+    return float(fits[0] if fits else yaw)
+
+
+def follow_rotations(scene, pos, path, grip: float, turned: float):
+    """Head for ``pos`` while the hand's goal moves along ``path(t)``, t from 0 to 1, at the rate
+    the arm can turn: a goal never far ahead of the hand cannot be reached the wrong way round.
+    ``turned`` is the path's largest angle (rad), which sets how many steps it takes."""
+    steps = max(6, int(np.ceil(abs(turned) / TURN_RATE)))
+    for k in range(1, steps + 1):
+        yield action(scene, pos, path(k / steps), grip, gain=1.5)
+
+
 def move(scene, pos, rot, grip, *, tol=0.01, rot_tol=0.08, speed=1.0, gain=1.0, max_steps=60):
     """Servo to ``pos``/``rot``; return True once within tolerance, False after ``max_steps``.
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from bridgelang.policies import PolicyInfo
 from bridgelang.policies.scripted import articulated as art
+from bridgelang.policies.scripted import clearing
 from bridgelang.policies.scripted import motion as m
 from bridgelang.policies.scripted import push
 from bridgelang.policies.scripted import skills as sk
@@ -81,9 +82,10 @@ class ScriptedPolicy:
     def _run(self, scene):
         self.skills = self.choose_skills(scene)
         hand, memory = sk.Hand(), {"last": None, "target": None}
-        for skill in self.skills:
+        for i, skill in enumerate(self.skills):
             if skill.verb in self.disabled_skills:
                 continue
+            memory["later"] = self.skills[i + 1:]
             yield from self._execute(scene, hand, memory, skill)
         while True:
             yield m.action(scene, scene.eef_pos(), m.down(hand.yaw), m.OPEN)
@@ -110,8 +112,13 @@ class ScriptedPolicy:
             if level is None:  # a microwave door: no skill for it yet
                 self.unsupported.append(f"{skill.verb} {phrase}")
                 return
-            skill_fn = art.open_drawer if skill.verb == "open" else art.close_drawer
-            yield from skill_fn(scene, fixture, level)
+            if skill.verb == "open":
+                joint = art.drawer_joint(scene, fixture, level)
+                needed = _named_objects(scene, memory["later"])
+                yield from clearing.clear_drawer_path(scene, hand, joint, art.open_direction(scene, joint), needed)
+                yield from art.open_drawer(scene, fixture, level)
+            else:
+                yield from art.close_drawer(scene, fixture, level)
         elif skill.verb in ("turn_on", "turn_off"):
             fixture = ground_object(scene, skill.obj or "stove")
             memory["target"] = skill.obj
@@ -146,6 +153,18 @@ def _objects(scene, skill: Skill, hand, memory) -> list[str]:
     if skill.obj in (None, "it") and hand.held:
         return [hand.held]
     return [_object(scene, skill.obj, skill.qualifier, memory)]
+
+
+def _named_objects(scene, skills: list[Skill]) -> set[str]:
+    """The scene objects that these skills will pick up: what must stay within reach."""
+    names = set()
+    for s in skills:
+        if s.verb in ("pick", "place", "push") and s.obj and s.obj != "it":
+            try:
+                names.update(candidates(scene, s.obj.removeprefix("each ")))
+            except GroundingError:
+                pass
+    return names
 
 
 def check_grounded(scene, skills: list[Skill]) -> None:

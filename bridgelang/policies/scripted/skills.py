@@ -38,10 +38,10 @@ def rot_for(yaw: float) -> np.ndarray:
     return m.down(yaw)
 
 
-def pick(scene, hand: Hand, name: str):
+def pick(scene, hand: Hand, name: str, lift: float = LIFT_HEIGHT):
     for attempt in range(GRASP_TRIES):
         grasp = plan_grasp(scene, name, attempt)
-        yaw = m.grasp_yaw(grasp.yaw)
+        yaw = m.pinch_yaw(scene, grasp.yaw)
         rot = rot_for(yaw)
         start_z = scene.pos(name)[2]
         above = grasp.pos + np.array([0.0, 0.0, APPROACH_HEIGHT])
@@ -54,8 +54,8 @@ def pick(scene, hand: Hand, name: str):
         reached = yield from m.move(scene, grasp.pos, rot, m.OPEN, tol=0.008, speed=0.6, max_steps=25)
         log.debug("descend to %s reached=%s eef %s", np.round(grasp.pos, 3), reached, np.round(scene.eef_pos(), 3))
         yield from m.hold(scene, rot, m.CLOSE, CLOSE_STEPS)
-        lift = scene.eef_pos() + np.array([0.0, 0.0, LIFT_HEIGHT])
-        yield from m.move(scene, lift, rot, m.CLOSE, tol=0.03, speed=0.7, gain=1.5, max_steps=25)
+        up = scene.eef_pos() + np.array([0.0, 0.0, lift])
+        yield from m.move(scene, up, rot, m.CLOSE, tol=min(0.03, lift / 3), speed=0.7, gain=1.5, max_steps=25)
         ok = holding(scene, name, start_z)
         log.debug("pick %s try %d: %s grasp at %s yaw %.2f -> gap %.4f lifted %.3f touch %s", name, attempt,
                   grasp.kind, np.round(grasp.pos, 3), yaw, scene.gripper_gap(), scene.pos(name)[2] - start_z,
@@ -107,7 +107,8 @@ def _segment_hits_box(a, b, box, pad: float) -> bool:
     return False
 
 
-def place(scene, hand: Hand, target_xy, surface_z: float, *, inside: bool = False, release_gap=RELEASE_GAP):
+def place(scene, hand: Hand, target_xy, surface_z: float, *, inside: bool = False, release_gap=RELEASE_GAP,
+          descent_speed: float = 0.5):
     """Carry the held object over ``target_xy`` and set it down on ``surface_z``."""
     name = hand.held
     rot = rot_for(hand.yaw)
@@ -120,7 +121,7 @@ def place(scene, hand: Hand, target_xy, surface_z: float, *, inside: bool = Fals
     yield from m.move(scene, _over(goal_xy, z), rot, m.CLOSE, tol=0.015, gain=1.5, max_steps=60)
     below = scene.eef_pos()[2] - scene.box(name).lo[2]
     release_z = surface_z + release_gap + below
-    yield from m.move(scene, _over(goal_xy, release_z), rot, m.CLOSE, tol=0.01, speed=0.5, max_steps=40)
+    yield from m.move(scene, _over(goal_xy, release_z), rot, m.CLOSE, tol=0.01, speed=descent_speed, max_steps=40)
     log.debug("place %s at %s surface %.3f: object now %s", name, np.round(target_xy, 3), surface_z,
               np.round(scene.pos(name), 3))
     yield from m.hold(scene, rot, m.OPEN, OPEN_STEPS)
