@@ -90,6 +90,7 @@ def rot_error(scene, rot: np.ndarray) -> float:
     return float(np.linalg.norm(axis_angle(rot @ scene.eef_rotation().T)))
 
 
+HALF_TURN_BAND = 0.6  # rad: a turn this close to a half turn is as good as ambiguous
 WRIST_MARGIN = 0.25  # rad kept from the wrist joint's limits when choosing a turn's direction
 TURN_RATE = 0.07  # rad per step: about as fast as the arm turns the hand (measured 0.065)
 
@@ -108,12 +109,14 @@ def yaw_turn(scene, target_yaw: float) -> float:
 
 def pinch_yaw(scene, yaw: float) -> float:
     """The yaw to pinch at, of the two a half turn apart (a parallel gripper closes the same
-    either way). Near the start pose that is ``grasp_yaw``'s; a hand left turned round (a
-    drawer pulled with the hand horizontal) keeps the one its wrist is already near, instead
-    of turning half a turn back: that turn takes the arm ~50 steps."""
+    either way). Usually ``grasp_yaw``'s, around the start pose. The other one when the hand is
+    left turned round (a drawer pulled with the hand horizontal: turning half a turn back takes
+    the arm ~50 steps), or when ``grasp_yaw``'s is nearly a half turn from the hand's yaw (-1.57
+    after one can, +1.57 for the next, libero_10 t00): asked for in one go, a half turn may take
+    the way that runs the wrist into its limit, and the arm thrashes."""
     yaw = grasp_yaw(yaw)
     now = hand_yaw(scene)
-    if abs(now) <= np.pi / 2 + 0.2:
+    if abs(now) <= np.pi / 2 + 0.2 and abs(wrap(yaw - now)) < np.pi - HALF_TURN_BAND:
         return yaw
     angle, lo, hi = scene.wrist_joint()
     options = sorted((yaw, yaw + np.pi, yaw - np.pi), key=lambda y: abs(wrap(y - now)))

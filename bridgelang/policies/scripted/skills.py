@@ -46,13 +46,17 @@ def pick(scene, hand: Hand, name: str, lift: float = LIFT_HEIGHT):
         start_z = scene.pos(name)[2]
         above = grasp.pos + np.array([0.0, 0.0, APPROACH_HEIGHT])
         travel = max(above[2], hand_travel_height(scene, scene.eef_pos(), above))
+        yield from _turn_if_half(scene, yaw, _over(scene.eef_pos(), max(scene.eef_pos()[2], travel)))
         if scene.eef_pos()[2] < travel - 0.03:  # rise before travelling sideways
             yield from m.move(scene, _over(scene.eef_pos(), travel), rot, m.OPEN, tol=0.03, gain=1.5, max_steps=20)
         if travel > above[2] + 0.03:  # something tall on the way: cross above it, then descend
             yield from m.move(scene, _over(above, travel), rot, m.OPEN, tol=0.03, gain=1.5, max_steps=50)
         yield from m.move(scene, above, rot, m.OPEN, tol=0.015, gain=1.5, max_steps=50)
-        reached = yield from m.move(scene, grasp.pos, rot, m.OPEN, tol=0.008, speed=0.6, max_steps=25)
-        log.debug("descend to %s reached=%s eef %s", np.round(grasp.pos, 3), reached, np.round(scene.eef_pos(), 3))
+        # a flat box (butter, 1.7 cm) leaves the fingertips only millimetres to pinch: stopping
+        # the usual 8 mm short of the grasp point closes them over it (libero_10 t01)
+        tol = min(0.008, 0.25 * float(scene.box(name).size[2]))
+        reached = yield from m.move(scene, grasp.pos, rot, m.OPEN, tol=tol, speed=0.6, max_steps=25)
+        log.debug("descend to %s reached=%s eef %s obj %s box %s-%s", np.round(grasp.pos, 3), reached, np.round(scene.eef_pos(), 3), np.round(scene.pos(name), 3), np.round(scene.box(name).lo, 3), np.round(scene.box(name).hi, 3))
         yield from m.hold(scene, rot, m.CLOSE, CLOSE_STEPS)
         up = scene.eef_pos() + np.array([0.0, 0.0, lift])
         yield from m.move(scene, up, rot, m.CLOSE, tol=min(0.03, lift / 3), speed=0.7, gain=1.5, max_steps=25)
@@ -65,6 +69,17 @@ def pick(scene, hand: Hand, name: str, lift: float = LIFT_HEIGHT):
             return True
         yield from m.hold(scene, rot, m.OPEN, OPEN_STEPS)
     return False
+
+
+def _turn_if_half(scene, yaw: float, pos):
+    """A turn of nearly half a turn, asked for in one go, may go the way that runs the wrist
+    into its limit and the arm thrashes (libero_10 t00: the wrist at 2.86 of 2.9 after one can,
+    a half turn for the next): turn the way the wrist has room for, at the arm's pace."""
+    now = m.hand_yaw(scene)
+    if abs(m.wrap(yaw - now)) < np.pi - m.HALF_TURN_BAND:
+        return
+    turn = m.yaw_turn(scene, yaw)
+    yield from m.follow_rotations(scene, pos, lambda t: m.down(now + t * turn), m.OPEN, turned=turn)
 
 
 def _over(xy, z: float) -> np.ndarray:
