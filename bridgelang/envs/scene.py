@@ -144,6 +144,15 @@ class SceneView:
             raise KeyError(f"no joint named {joint!r}")
         return self._data.xmat[m.jnt_bodyid[jid]].reshape(3, 3) @ m.jnt_axis[jid]
 
+    def joint_anchor(self, joint: str) -> np.ndarray:
+        """Where the joint's axis passes, in world coordinates (a hinge's pivot)."""
+        import mujoco
+
+        jid = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_JOINT, joint)
+        if jid < 0:
+            raise KeyError(f"no joint named {joint!r}")
+        return self._data.xanchor[jid].copy()
+
     def joint_part_boxes(self, joint: str) -> list[Box]:
         """World boxes of the solid geoms on the body a joint moves (a drawer, a knob)."""
         import mujoco

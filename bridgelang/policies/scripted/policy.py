@@ -11,7 +11,7 @@ import numpy as np
 
 from bridgelang.policies import PolicyInfo
 from bridgelang.policies.scripted import articulated as art
-from bridgelang.policies.scripted import clearing
+from bridgelang.policies.scripted import clearing, enclosed
 from bridgelang.policies.scripted import motion as m
 from bridgelang.policies.scripted import push
 from bridgelang.policies.scripted import skills as sk
@@ -97,20 +97,27 @@ class ScriptedPolicy:
             yield from sk.pick(scene, hand, name)
         elif skill.verb == "place":
             for name in _objects(scene, skill, hand, memory):
+                target_phrase = memory["target"] if skill.target == "it" else skill.target
+                target = resolve_place(scene, skill.relation, target_phrase or "")
+                memory["target"], memory["last"] = target_phrase, name
+                opening = enclosed.opening_of(scene, target) if skill.relation == "in" else None
+                if opening is not None and hand.held != name:  # under a roof: slid in by the handle
+                    yield from enclosed.insert_by_handle(scene, hand, name, target.fixture, target.site, opening)
+                    continue
                 if hand.held != name:
                     ok = yield from sk.pick(scene, hand, name)
                     if not ok:
                         continue
-                target_phrase = memory["target"] if skill.target == "it" else skill.target
-                target = resolve_place(scene, skill.relation, target_phrase or "")
-                memory["target"], memory["last"] = target_phrase, name
                 yield from sk.place(scene, hand, target.xy, target.surface_z, inside=target.inside)
         elif skill.verb in ("open", "close"):
             phrase = memory.get("target") if skill.obj in (None, "it") else skill.obj
             fixture, level = _drawer(scene, phrase or "")
             memory["target"] = phrase
-            if level is None:  # a microwave door: no skill for it yet
-                self.unsupported.append(f"{skill.verb} {phrase}")
+            if level is None:  # a hinged door (the microwave's)
+                if skill.verb == "close" and enclosed.door_joint(scene, fixture):
+                    yield from enclosed.close_door(scene, fixture)
+                else:
+                    self.unsupported.append(f"{skill.verb} {phrase}")
                 return
             if skill.verb == "open":
                 joint = art.drawer_joint(scene, fixture, level)

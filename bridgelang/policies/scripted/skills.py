@@ -56,7 +56,7 @@ def pick(scene, hand: Hand, name: str, lift: float = LIFT_HEIGHT):
         # the usual 8 mm short of the grasp point closes them over it (libero_10 t01)
         tol = min(0.008, 0.25 * float(scene.box(name).size[2]))
         reached = yield from m.move(scene, grasp.pos, rot, m.OPEN, tol=tol, speed=0.6, max_steps=25)
-        log.debug("descend to %s reached=%s eef %s obj %s box %s-%s", np.round(grasp.pos, 3), reached, np.round(scene.eef_pos(), 3), np.round(scene.pos(name), 3), np.round(scene.box(name).lo, 3), np.round(scene.box(name).hi, 3))
+        log.debug("descend to %s reached=%s eef %s", np.round(grasp.pos, 3), reached, np.round(scene.eef_pos(), 3))
         yield from m.hold(scene, rot, m.CLOSE, CLOSE_STEPS)
         up = scene.eef_pos() + np.array([0.0, 0.0, lift])
         yield from m.move(scene, up, rot, m.CLOSE, tol=min(0.03, lift / 3), speed=0.7, gain=1.5, max_steps=25)
