@@ -52,6 +52,28 @@ def test_scripted_policy_turns_on_the_stove_in_a_real_episode(goal_env):
     assert rec.sim_s > 0 and rec.policy_s > 0
 
 
+@pytest.mark.parametrize("task_id, instruction", [
+    (9, "put the yellow and white mug in the microwave and close it"),  # by the handle, under a roof; the door
+    (3, "put the black bowl in the bottom drawer of the cabinet and close it"),  # the tilted-hand push
+])
+def test_scripted_policy_does_the_libero_10_enclosure_tasks(task_id, instruction):
+    """The skills that took libero_10 t03 and t09 from 0/5 to 10/10 (init states 0-9), on init 0."""
+    from bridgelang.envs.libero_env import LiberoEnv
+    from bridgelang.envs.protocol import get_protocol
+    from bridgelang.envs.suites import get_task
+    from bridgelang.policies.scripted.policy import ScriptedPolicy
+    from bridgelang.rollout import run_episode
+    from tests.test_stats_results import record
+
+    policy = ScriptedPolicy()
+    with LiberoEnv(get_task("libero_10", task_id), cameras=False) as env:
+        rec = run_episode(env, policy, record(suite="libero_10", task_id=task_id, instruction=instruction, max_steps=520),
+                          get_protocol("openvla"))
+    assert rec.status == "ok", rec.error
+    assert policy.unsupported == []
+    assert rec.success, f"libero_10 t{task_id:02d} i00 failed after {rec.steps} steps"
+
+
 def test_a_reused_env_replays_the_same_actions_exactly(goal_env):
     """Env reuse across a task's episodes must not leak state: same actions, same trajectory."""
     import numpy as np
