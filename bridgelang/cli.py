@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections import Counter
 from pathlib import Path
 
 
@@ -74,22 +75,39 @@ def _report(args) -> int:
 
 
 def _table(args) -> int:
-    """Write a run's per-task table (JSON with config and versions, and markdown)."""
+    """Write the per-task table of one run, or of several runs that cover different cases (the
+    four suites played as two runs), as JSON with config and versions, and markdown."""
     from bridgelang import summary
     from bridgelang.results import git_commit, read_records
 
-    run = Path(args.run)
-    records = read_records(run / "episodes.jsonl")
-    meta = json.loads((run / "run.json").read_text()) if (run / "run.json").exists() else {}
+    records, sources = [], []
+    for path in args.run:
+        run = Path(path)
+        rows = read_records(run / "episodes.jsonl")
+        if args.modes:
+            rows = [r for r in rows if r["mode"] in args.modes.split(",")]
+        meta = json.loads((run / "run.json").read_text()) if (run / "run.json").exists() else {}
+        commit = args.commit or meta.get("commit") or f"{git_commit()} (HEAD when tabled; the run did not record one)"
+        sources.append({"run": run.name, "commit": commit, "config": meta.get("config"), "episodes": len(rows)})
+        records.extend(rows)
+    seen = Counter((r["suite"], r["task_id"], r["init_state"], r["seed"], r["mode"]) for r in records)
+    twice = [k for k, n in seen.items() if n > 1]
+    if twice:
+        print(f"error: {len(twice)} cases are in more than one run (first: {twice[0]}); a table counts each case once",
+              file=sys.stderr)
+        return 2
+    commits = sorted({s["commit"] for s in sources})
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    commit = args.commit or meta.get("commit") or f"{git_commit()} (HEAD when tabled; the run did not record one)"
-    body = {"source_run": run.name, "commit": commit, "config": meta.get("config"), "versions": records[0]["versions"] if records else {},
+    body = {"source_run": " + ".join(s["run"] for s in sources), "commit": ", ".join(commits),
+            "config": sources[0]["config"] if len(sources) == 1 else None, "sources": sources,
+            "versions": records[0]["versions"] if records else {},
             "labels": summary.labels(records) if records else "", "suites": summary.suite_mode_table(records),
             "tasks": summary.per_task_rows(records)}
     out.with_suffix(".json").write_text(json.dumps(body, indent=1) + "\n")
-    md = [f"# Per-task results of run {run.name}", "", f"Code: commit `{body['commit']}`. {body['labels']}", "", "```", body["suites"], "```", "",
-          summary.per_task_markdown(records), "", f"Versions: `{json.dumps(body['versions'])}`", ""]
+    md = [f"# Per-task results of run {body['source_run']}", "", f"Code: commit `{body['commit']}`. {body['labels']}", "",
+          "```", body["suites"], "```", "", summary.per_task_markdown(records), "",
+          f"Versions: `{json.dumps(body['versions'])}`", ""]
     out.with_suffix(".md").write_text("\n".join(md))
     print(f"wrote {out.with_suffix('.json')} and {out.with_suffix('.md')} ({len(records)} episodes)")
     return 0
@@ -160,8 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("summary", help="print the results table of a run")
     p.add_argument("run", help="reports/<run-id> or its episodes.jsonl")
     p.set_defaults(func=_summary)
-    p = sub.add_parser("table", help="write a run's per-task table as JSON and markdown")
-    p.add_argument("run", help="reports/<run-id>")
+    p = sub.add_parser("table", help="write the per-task table of one or more runs as JSON and markdown")
+    p.add_argument("run", nargs="+", help="reports/<run-id> (several runs: each case may be in one only)")
+    p.add_argument("--modes", help="only these modes, comma-separated (default: all in the runs)")
     p.add_argument("--out", required=True, help="output path without suffix, e.g. baselines/scripted-none")
     p.add_argument("--commit", help="the commit the run's code was at, if run.json does not record it")
     p.set_defaults(func=_table)

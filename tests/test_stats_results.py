@@ -53,3 +53,23 @@ def test_summary_table_counts_and_labels_reference_policies():
     table = suite_mode_table(rows)
     assert "2/4" in table and "50.0%" in table and "[15.0, 85.0]" in table
     assert "reference policy, not a VLA" in labels(rows)
+
+
+def test_table_joins_runs_of_different_cases_and_refuses_a_case_twice(tmp_path, capsys):
+    from bridgelang.cli import main
+
+    def run(name, suite, n, ok):
+        path = tmp_path / name / "episodes.jsonl"
+        for i in range(n):
+            append_jsonl(path, record(suite=suite, init_state=i, success=i < ok, steps=10).to_json())
+        return str(path.parent)
+
+    goal, spatial = run("goal", "libero_goal", 4, 3), run("spatial", "libero_spatial", 2, 2)
+    out = tmp_path / "table"
+    assert main(["table", goal, spatial, "--out", str(out), "--commit", "abc1234"]) == 0
+    body = json.loads(out.with_suffix(".json").read_text())
+    assert body["source_run"] == "goal + spatial" and [s["episodes"] for s in body["sources"]] == [4, 2]
+    assert "3/4" in body["suites"] and "2/2" in body["suites"]
+    assert main(["table", goal, goal, "--out", str(out)]) == 2
+    assert "4 cases are in more than one run" in capsys.readouterr().err
+    assert main(["table", goal, "--modes", "cleaned", "--out", str(tmp_path / "empty")]) == 0

@@ -1,9 +1,11 @@
 """Skills on articulated fixtures: drawers (slide joints) and the stove knob (a hinge).
 
-Drawers of LIBERO's cabinets slide out toward world +y; the handle is the part of the drawer
-body that reaches furthest forward. It is grasped with the hand horizontal (pointing -y,
-fingers closing along z) and pulled. Closing pushes the drawer front back with a closed hand.
-The stove knob is pinched across its bar and turned by ramping the wrist's yaw.
+Drawers of LIBERO's cabinets slide out along a horizontal axis; the handle is the part of the
+drawer body that reaches furthest out. It is grasped with the hand horizontal (pointing into
+the cabinet, fingers closing along z) and pulled; the wrist's half turn into that pose is made
+at the arm's pace, the way the wrist joint has room for. Closing pushes the handle back with
+the closed hand tilted half-way into the cabinet. The stove knob is pinched across its bar and
+turned by ramping the wrist's yaw.
 """
 
 from __future__ import annotations
