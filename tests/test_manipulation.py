@@ -227,3 +227,15 @@ def test_a_mugs_handle_is_found_from_its_body_not_its_origin():
     assert np.allclose(enclosed.handle_direction(scene, "mug"), [0, -1, 0], atol=1e-6)
     plain = BoxScene(boxes={"bowl": ring}, objects=("bowl",))
     assert enclosed.handle_direction(plain, "bowl") is None
+
+
+@pytest.mark.parametrize("out", [[0, -1, 0], [1, 0, 0]])
+def test_the_ramps_end_on_the_poses_the_skills_then_hold(out):
+    out = np.array(out, float)
+    scene = BoxScene(yaw=0.0)
+    theta = float(np.arctan2(out[0], -out[1]))
+    path, _ = m.tilt_and_turn(scene, theta, enclosed.HANDLE_TILT, theta + np.pi / 2)
+    assert rot_angle(path(1.0), enclosed.handle_pose(out)) < 1e-6
+    push, yaw = art.pushing_pose(out)
+    path, _ = m.tilt_and_turn(scene, yaw - art.PUSH_ROLL, art.PUSH_TILT, yaw)
+    assert rot_angle(path(1.0), push) < 1e-6 and rot_angle(path(0.0), m.down(0.0)) < 1e-6

@@ -70,15 +70,8 @@ def turn_to_face(scene, out: np.ndarray, pos):
     in one go, the half turn is ambiguous, and the way that runs the wrist into its limit drags
     the arm up and away (libero_goal t03, after the bowl was moved aside)."""
     theta = float(np.arctan2(-out[0], out[1]))
-    y0 = m.hand_yaw(scene)
-    turn = m.yaw_turn(scene, theta + HANDLE_YAW)
-    tilt = m.rot_z(theta) @ m.rot_x(-np.pi / 2)
-
-    def path(t: float) -> np.ndarray:  # pitch about the axis across ``out``, yaw about the pointing axis
-        return m.rot_z(theta) @ m.rot_x(-t * np.pi / 2) @ m.rot_z(-theta) @ m.down(y0 + t * turn)
-
-    assert np.allclose(path(1.0), tilt @ BACK_DOWN, atol=1e-6)
-    yield from m.follow_rotations(scene, pos, path, m.OPEN, turned=max(abs(turn), np.pi / 2))
+    path, turned = m.tilt_and_turn(scene, theta, -np.pi / 2, theta + HANDLE_YAW)
+    yield from m.follow_rotations(scene, pos, path, m.OPEN, turned=turned)
 
 
 def open_drawer(scene, fixture: str, level: str):
@@ -140,14 +133,9 @@ def close_drawer(scene, fixture: str, level: str):
         face = handle.center + out * (float(handle.size @ np.abs(out)) / 2)  # the handle's outer face
         ready = face + out * (m.FINGERTIP_BELOW_EEF + 0.03)
         here = scene.eef_pos()
-        y0 = m.hand_yaw(scene)
-        turn = m.yaw_turn(scene, yaw)
-
-        def path(t: float, y0=y0, turn=turn) -> np.ndarray:
-            return m.rot_z(theta) @ m.rot_x(t * PUSH_TILT) @ m.rot_z(-theta) @ m.down(y0 + t * turn)
-
+        path, turned = m.tilt_and_turn(scene, theta, PUSH_TILT, yaw)
         above = [ready[0], ready[1], max(here[2], ready[2] + 0.12)]
-        yield from m.follow_rotations(scene, above, path, m.CLOSE, turned=max(abs(turn), np.pi / 2))
+        yield from m.follow_rotations(scene, above, path, m.CLOSE, turned=turned)
         yield from m.move(scene, above, rot, m.CLOSE, tol=0.02, gain=1.5, max_steps=20)
         yield from m.move(scene, ready, rot, m.CLOSE, tol=0.01, gain=1.5, max_steps=30)
         shut = face - out * (-scene.joint(joint) + 0.03) - out * m.FINGERTIP_BELOW_EEF

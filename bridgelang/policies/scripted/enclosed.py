@@ -42,9 +42,7 @@ def roofed_opening(scene, fixture: str, site: str) -> np.ndarray | None:
     """The horizontal direction out of the opening of a region with a roof over it, or None
     when nothing of the fixture covers the region (an open container, a table region)."""
     centre = scene.site_pos(site)
-    joint = door_joint(scene, fixture)
-    door = scene.joint_part_boxes(joint) if joint else []
-    walls = [b for name, b in scene.obstacle_boxes() if name == fixture and not any(_same(b, d) for d in door)]
+    walls = _walls(scene, fixture)
     roof = any(b.lo[2] > centre[2] and _covers(b, centre) for b in walls)
     if not roof:
         return None
@@ -112,17 +110,13 @@ def insert_by_handle(scene, hand, name: str, fixture: str, site: str, opening: n
     tip[2] = box.hi[2] - 0.03
     grasp = tip - pointing * m.FINGERTIP_BELOW_EEF
     behind = grasp - pointing * 0.10
-    yaw_then = m.hand_yaw(scene)
-    turn = m.yaw_turn(scene, float(np.arctan2(opening[0], -opening[1])) + np.pi / 2)
-    tilt_axis = np.cross([0.0, 0.0, 1.0], -opening)
-
-    def path(t: float) -> np.ndarray:
-        return _axis_rot(tilt_axis, t * HANDLE_TILT) @ m.down(yaw_then + t * turn)
+    theta = float(np.arctan2(opening[0], -opening[1]))
+    path, turned = m.tilt_and_turn(scene, theta, HANDLE_TILT, theta + np.pi / 2)
 
     log.debug("insert %s: grasp handle at %s, pointing %s", name, np.round(grasp, 3), np.round(pointing, 3))
     here = scene.eef_pos()
     yield from m.follow_rotations(scene, [behind[0], behind[1], max(here[2], behind[2] + 0.05)], path, m.OPEN,
-                                  turned=max(abs(turn), HANDLE_TILT))
+                                  turned=turned)
     yield from m.move(scene, behind, rot, m.OPEN, tol=0.015, gain=1.5, max_steps=40)
     yield from m.move(scene, grasp, rot, m.OPEN, tol=0.006, speed=0.5, max_steps=30)
     yield from m.hold(scene, rot, m.CLOSE, sk.CLOSE_STEPS)
@@ -148,13 +142,6 @@ def insert_by_handle(scene, hand, name: str, fixture: str, site: str, opening: n
     yield from m.move(scene, scene.eef_pos() + opening * 0.12, rot, m.OPEN, tol=0.02, gain=1.5, max_steps=25)
     log.debug("insert %s: now at %s", name, np.round(scene.pos(name), 3))
     return True
-
-
-def _axis_rot(axis, angle: float) -> np.ndarray:
-    a = np.asarray(axis, dtype=float)
-    a = a / np.linalg.norm(a)
-    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
 
 
 def _walls(scene, fixture: str):

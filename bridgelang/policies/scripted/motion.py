@@ -124,6 +124,19 @@ def pinch_yaw(scene, yaw: float) -> float:
     return float(fits[0] if fits else yaw)
 
 
+def tilt_and_turn(scene, theta: float, tilt: float, target_yaw: float):
+    """The path, t from 0 to 1, from the pointing-down hand to ``rot_z(theta) @ rot_x(tilt) @
+    down(target_yaw - theta)``: the wrist's yaw turned the way ``yaw_turn`` says while the hand
+    tilts about the horizontal axis ``rot_z(theta) @ x``; and the path's largest angle."""
+    y0 = hand_yaw(scene)
+    turn = yaw_turn(scene, target_yaw)
+
+    def path(t: float) -> np.ndarray:
+        return rot_z(theta) @ rot_x(t * tilt) @ rot_z(-theta) @ down(y0 + t * turn)
+
+    return path, max(abs(turn), abs(tilt))
+
+
 def follow_rotations(scene, pos, path, grip: float, turned: float):
     """Head for ``pos`` while the hand's goal moves along ``path(t)``, t from 0 to 1, at the rate
     the arm can turn: a goal never far ahead of the hand cannot be reached the wrong way round.
