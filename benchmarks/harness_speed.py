@@ -56,12 +56,22 @@ def harness(suite: str, task_ids: list[int], episodes: int, reports: str) -> int
     import pytest
 
     selector = " or ".join(f"{suite}-t{t:02d}-" for t in task_ids)
+    # the bare loop plays the bare instruction: the harness plays the same (mode none, no
+    # planner), not the bench's default two modes, which would be twice the episodes
     args = ["bench", "-q", "-p", "no:cacheprovider", "--suites", suite, "--episodes", str(episodes),
-            "-k", selector, "--reports-dir", reports]
+            "--modes", "none", "--planner", "none", "-k", selector, "--reports-dir", reports]
+    before = _recorded(reports)
     code = pytest.main(args)
     if code not in (0, 1):
         raise SystemExit(f"pytest bench failed to run (exit {code})")
-    return len(task_ids) * episodes
+    played = _recorded(reports) - before  # what it really played, not what was asked for
+    if played != len(task_ids) * episodes:
+        raise SystemExit(f"the harness played {played} episodes, the bare loop {len(task_ids) * episodes}: not comparable")
+    return played
+
+
+def _recorded(reports: str) -> int:
+    return sum(len(p.read_text().splitlines()) for p in Path(reports).glob("*/episodes.jsonl"))
 
 
 def main() -> None:
