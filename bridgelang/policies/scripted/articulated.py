@@ -15,6 +15,7 @@ import logging
 import numpy as np
 
 from bridgelang.policies.scripted import motion as m
+from bridgelang.policies.scripted.grasps import yaw_closing_along
 
 log = logging.getLogger("bridgelang.scripted")
 
@@ -51,7 +52,7 @@ def handle_box(scene, joint: str):
 
 def facing(out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(hand horizontal pointing against ``out``, the pointing-down pose a pitch away)."""
-    turn = m.rot_z(float(np.arctan2(-out[0], out[1])))  # +y -> out
+    turn = m.rot_z(yaw_closing_along(out))  # +y -> out
     return turn @ FACING_MINUS_Y, turn @ BACK_DOWN
 
 
@@ -69,7 +70,7 @@ def turn_to_face(scene, out: np.ndarray, pos):
     turn the way its joint has room for, and the pitch to horizontal, both at once. Asked for
     in one go, the half turn is ambiguous, and the way that runs the wrist into its limit drags
     the arm up and away (libero_goal t03, after the bowl was moved aside)."""
-    theta = float(np.arctan2(-out[0], out[1]))
+    theta = yaw_closing_along(out)  # rot_z(theta) takes +y to out
     path, turned = m.tilt_and_turn(scene, theta, -np.pi / 2, theta + HANDLE_YAW)
     yield from m.follow_rotations(scene, pos, path, m.OPEN, turned=turned)
 
@@ -109,7 +110,7 @@ PUSH_TILT = np.pi / 4  # pointing half-way between down and into the cabinet
 def pushing_pose(out: np.ndarray) -> tuple[np.ndarray, float]:
     """(the hand tilted from pointing down to pointing half into the cabinet, against ``out``,
     fingers closing across it; the yaw of the pointing-down hand it is a tilt away from)."""
-    theta = float(np.arctan2(out[0], -out[1]))  # rot_z(theta) takes +y to -out
+    theta = yaw_closing_along(-out)  # rot_z(theta) takes +y to -out
     return m.rot_z(theta) @ m.rot_x(PUSH_TILT) @ m.down(PUSH_ROLL), theta + PUSH_ROLL
 
 

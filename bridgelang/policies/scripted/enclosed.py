@@ -14,6 +14,7 @@ import numpy as np
 
 from bridgelang.policies.scripted import motion as m
 from bridgelang.policies.scripted import skills as sk
+from bridgelang.policies.scripted.grasps import yaw_closing_along
 
 log = logging.getLogger("bridgelang.scripted")
 
@@ -90,7 +91,7 @@ def handle_direction(scene, name: str) -> np.ndarray | None:
 def handle_pose(opening: np.ndarray) -> np.ndarray:
     """The hand tilted to point into the opening (against ``opening``), fingers closing across
     the handle's thickness (horizontal, across the opening)."""
-    theta = float(np.arctan2(opening[0], -opening[1]))
+    theta = yaw_closing_along(-opening)
     return m.rot_z(theta) @ m.rot_x(HANDLE_TILT) @ m.down(np.pi / 2)
 
 
@@ -110,7 +111,7 @@ def insert_by_handle(scene, hand, name: str, fixture: str, site: str, opening: n
     tip[2] = box.hi[2] - 0.03
     grasp = tip - pointing * m.FINGERTIP_BELOW_EEF
     behind = grasp - pointing * 0.10
-    theta = float(np.arctan2(opening[0], -opening[1]))
+    theta = yaw_closing_along(-opening)
     path, turned = m.tilt_and_turn(scene, theta, HANDLE_TILT, theta + np.pi / 2)
 
     log.debug("insert %s: grasp handle at %s, pointing %s", name, np.round(grasp, 3), np.round(pointing, 3))

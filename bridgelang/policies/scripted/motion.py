@@ -99,12 +99,17 @@ def yaw_turn(scene, target_yaw: float) -> float:
     """The signed yaw change that reaches ``target_yaw`` without running the wrist joint into
     its limit. A half turn is ambiguous to the controller: asked for in one go it may take the
     way that stalls at the limit (the hand then drags the arm up and away, libero_goal t03)."""
-    angle, lo, hi = scene.wrist_joint()
     d = wrap(target_yaw - hand_yaw(scene))
     options = sorted((d, d - 2 * np.pi * np.sign(d)), key=abs)
-    # the wrist joint turns against the hand's yaw: +yaw lowers the joint angle
-    fits = [o for o in options if lo + WRIST_MARGIN <= angle - o <= hi - WRIST_MARGIN]
+    fits = [o for o in options if _wrist_has_room(scene, o)]
     return fits[0] if fits else options[0]
+
+
+def _wrist_has_room(scene, turn: float) -> bool:
+    """Whether a yaw change of ``turn`` keeps the wrist joint ``WRIST_MARGIN`` inside its limits
+    (the joint turns against the hand's yaw: +yaw lowers the joint angle)."""
+    angle, lo, hi = scene.wrist_joint()
+    return lo + WRIST_MARGIN <= angle - turn <= hi - WRIST_MARGIN
 
 
 def pinch_yaw(scene, yaw: float) -> float:
@@ -118,9 +123,8 @@ def pinch_yaw(scene, yaw: float) -> float:
     now = hand_yaw(scene)
     if abs(now) <= np.pi / 2 + 0.2 and abs(wrap(yaw - now)) < np.pi - HALF_TURN_BAND:
         return yaw
-    angle, lo, hi = scene.wrist_joint()
     options = sorted((yaw, yaw + np.pi, yaw - np.pi), key=lambda y: abs(wrap(y - now)))
-    fits = [y for y in options if lo + WRIST_MARGIN <= angle - wrap(y - now) <= hi - WRIST_MARGIN]
+    fits = [y for y in options if _wrist_has_room(scene, wrap(y - now))]
     return float(fits[0] if fits else yaw)
 
 
