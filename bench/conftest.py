@@ -17,10 +17,10 @@ from pathlib import Path
 
 import pytest
 
-from bridgelang.bench_config import DEFAULT_EPISODES, DEFAULT_SEED, BenchConfig, planner_options
+from bridgelang.core.config import DEFAULT_EPISODES, DEFAULT_SEED, BenchConfig, planner_options
 from bridgelang.envs.suites import MAIN_SUITES, tasks
 from bridgelang.registry import UnknownNameError
-from bridgelang.results import git_commit, new_run_id, read_records, versions
+from bridgelang.core.record import git_commit, new_run_id, read_records, versions
 
 RUN_ID_KEY = "bridgelang_run_id"
 
@@ -79,7 +79,7 @@ def pytest_configure(config):
     config._bridgelang_run_id = config.getoption("--run-id") or new_run_id()
     run_dir = Path(config.getoption("--reports-dir")) / config._bridgelang_run_id
     run_dir.mkdir(parents=True, exist_ok=True)
-    from bridgelang.failure_modes import DEFAULT_THRESHOLDS
+    from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS
 
     meta = {"run_id": config._bridgelang_run_id, "commit": git_commit(), "config": bench.as_record(), "versions": versions(),
             "failure_mode_thresholds": DEFAULT_THRESHOLDS.as_record(), "args": config.invocation_params.args}
@@ -105,7 +105,7 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(scope="session")
 def bench_session(pytestconfig):
-    from bridgelang.session import BenchSession
+    from bridgelang.runner.session import BenchSession
 
     cache = pytestconfig.getoption("--plan-cache")
     session = BenchSession(_bench_config(pytestconfig), pytestconfig._bridgelang_run_id,
@@ -119,7 +119,7 @@ def pytest_sessionfinish(session, exitstatus):
     config = session.config
     if _is_worker(config) or config.option.collectonly or not (config.getoption("--gate") or config.getoption("--force-regen")):
         return
-    from bridgelang.gate import GateSettings, gate_run, save_gate
+    from bridgelang.analysis.gate import GateSettings, gate_run, save_gate
 
     run_dir = Path(config.getoption("--reports-dir")) / config._bridgelang_run_id
     if not (run_dir / "episodes.jsonl").exists():
@@ -138,7 +138,7 @@ def pytest_sessionfinish(session, exitstatus):
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     if _is_worker(config):
         return
-    from bridgelang import summary
+    from bridgelang.analysis import summary
 
     path = Path(config.getoption("--reports-dir")) / config._bridgelang_run_id / "episodes.jsonl"
     if not path.exists():

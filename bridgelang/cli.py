@@ -24,15 +24,15 @@ def _tasks(args) -> int:
 
 
 def _versions(args) -> int:
-    from bridgelang.results import versions
+    from bridgelang.core.record import versions
 
     print(json.dumps(versions(), indent=2))
     return 0
 
 
 def _summary(args) -> int:
-    from bridgelang import summary
-    from bridgelang.results import read_records
+    from bridgelang.analysis import summary
+    from bridgelang.core.record import read_records
 
     path = Path(args.run)
     path = path / "episodes.jsonl" if path.is_dir() else path
@@ -45,7 +45,7 @@ def _summary(args) -> int:
 
 
 def _gate(args) -> int:
-    from bridgelang.gate import GateSettings, gate_run, save_gate
+    from bridgelang.analysis.gate import GateSettings, gate_run, save_gate
 
     settings = GateSettings(alpha=args.alpha, min_effect=args.min_effect, max_error_rate=args.max_error_rate,
                             strict=args.strict)
@@ -57,7 +57,7 @@ def _gate(args) -> int:
 
 
 def _baseline_update(args) -> int:
-    from bridgelang.baselines import update_from_run
+    from bridgelang.analysis.baselines import update_from_run
 
     for line in update_from_run(Path(args.run), Path(args.baselines)):
         print(line)
@@ -66,7 +66,7 @@ def _baseline_update(args) -> int:
 
 
 def _report(args) -> int:
-    from bridgelang.report import write_report
+    from bridgelang.analysis.report import write_report
 
     suites = [x.strip() for x in args.suites.split(",") if x.strip()] if args.suites else None
     md, page = write_report([Path(r) for r in args.runs], Path(args.out) if args.out else None, Path(args.baselines), suites)
@@ -77,8 +77,8 @@ def _report(args) -> int:
 def _table(args) -> int:
     """Write the per-task table of one run, or of several runs that cover different cases (the
     four suites played as two runs), as JSON with config and versions, and markdown."""
-    from bridgelang import summary
-    from bridgelang.results import git_commit, read_records
+    from bridgelang.analysis import summary
+    from bridgelang.core.record import git_commit, read_records
 
     records, sources = [], []
     for path in args.run:
@@ -114,7 +114,7 @@ def _table(args) -> int:
 
 
 def _build_planner(args):
-    from bridgelang.bench_config import planner_options
+    from bridgelang.core.config import planner_options
     from bridgelang.planners import PLANNERS
 
     return PLANNERS.build(PLANNERS.check(args.planner), **planner_options(args.planner_option))
@@ -126,9 +126,9 @@ def _plan(args) -> int:
 
     from bridgelang.envs.protocol import get_protocol
     from bridgelang.envs.suites import check_suite, tasks
-    from bridgelang.instruct import first_frame
+    from bridgelang.runner.instruct import first_frame
     from bridgelang.planners.cache import PlanCache
-    from bridgelang.rollout import reset_and_settle
+    from bridgelang.runner.rollout import reset_and_settle
 
     suite = check_suite(args.suite)
     if not 1 <= args.episodes <= 50:
@@ -154,7 +154,7 @@ def _plan(args) -> int:
 
 
 def _serve_planner(args) -> int:
-    from bridgelang.serve import serve
+    from bridgelang.serve.planner import serve
 
     planner = _build_planner(args)
     print(f"serving planner {planner.info.name} ({planner.info.kind}) on http://{args.host}:{args.port}/v1", flush=True)
@@ -217,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _gate_args(p) -> None:
-    from bridgelang.gate import GateSettings
+    from bridgelang.analysis.gate import GateSettings
 
     d = GateSettings()
     p.add_argument("--baselines", default="baselines", help="baselines directory (default: baselines)")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from hypothesis import strategies as st
 
-from bridgelang.plan import ACTIONS, Plan, PlanObject, Relation, Subgoal, render
+from bridgelang.text.plan import ACTIONS, Plan, PlanObject, Relation, Subgoal, render
 
 word = st.from_regex(r"[a-z][a-z0-9_]{0,8}", fullmatch=True)
 count = st.one_of(st.integers(0, 99).map(str), st.sampled_from(["many", "some", "several", "few"]))

@@ -4,12 +4,12 @@ import math
 
 import pytest
 
-from bridgelang.clean import CleanConfig, clean_text
+from bridgelang.text.clean import CleanConfig, clean_text
 
 
 @pytest.fixture(scope="module")
 def embed():
-    from bridgelang.embeddings import minilm_embedder
+    from bridgelang.text.embeddings import minilm_embedder
 
     return minilm_embedder()
 

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bridgelang.failure_modes import DEFAULT_THRESHOLDS, failure_counts, failure_line, failure_mode, trajectory_features
-from bridgelang.report import write_report
+from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS, failure_counts, failure_line, failure_mode, trajectory_features
+from bridgelang.analysis.report import write_report
 from tests.test_gate import write_run
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from bridgelang import baselines as bl
-from bridgelang.gate import GateSettings, compare, gate_run
+from bridgelang.analysis import baselines as bl
+from bridgelang.analysis.gate import GateSettings, compare, gate_run
 from tests.test_stats_results import record
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -2,7 +2,7 @@
 
 import pytest
 
-from bridgelang.policies.scripted.language import LanguageError, Skill, clauses, compile_instruction, split_instruction
+from bridgelang.text.grammar import LanguageError, Skill, clauses, compile_instruction, split_instruction
 
 
 def test_pick_with_spatial_qualifier_then_place():

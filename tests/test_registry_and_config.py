@@ -1,8 +1,8 @@
 import pytest
 
-from bridgelang.bench_config import BenchConfig, Case
+from bridgelang.core.config import BenchConfig, Case
 from bridgelang.envs.protocol import SETTLE_ACTION, get_protocol
-from bridgelang.fuse import check_modes, fuse
+from bridgelang.text.fuse import check_modes, fuse
 from bridgelang.registry import Registry, UnknownNameError
 
 

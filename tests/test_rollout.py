@@ -1,7 +1,7 @@
 """The episode loop against stand-in env and policy (no simulator)."""
 
 from bridgelang.envs.protocol import get_protocol
-from bridgelang.rollout import run_episode
+from bridgelang.runner.rollout import run_episode
 from tests.fakes import FakeEnv, FakePolicy
 from tests.test_stats_results import record
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-from bridgelang.clean import clean_text
+from bridgelang.text.clean import clean_text
 from bridgelang.planners.scene import colour_of, subgoals_for
 
 

@@ -42,7 +42,7 @@ def test_scene_view_reads_state_but_not_the_goal(goal_env):
 def test_scripted_policy_turns_on_the_stove_in_a_real_episode(goal_env):
     from bridgelang.envs.protocol import get_protocol
     from bridgelang.policies.scripted.policy import ScriptedPolicy
-    from bridgelang.rollout import run_episode
+    from bridgelang.runner.rollout import run_episode
     from tests.test_stats_results import record
 
     rec = run_episode(goal_env, ScriptedPolicy(), record(task_id=7, instruction="turn on the stove", max_steps=300),
@@ -62,7 +62,7 @@ def test_scripted_policy_does_the_libero_10_enclosure_tasks(task_id, instruction
     from bridgelang.envs.protocol import get_protocol
     from bridgelang.envs.suites import get_task
     from bridgelang.policies.scripted.policy import ScriptedPolicy
-    from bridgelang.rollout import run_episode
+    from bridgelang.runner.rollout import run_episode
     from tests.test_stats_results import record
 
     policy = ScriptedPolicy()

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from bridgelang.stats import Rate, fisher_one_sided, holm, mcnemar_exact, mcnemar_one_sided, wilson
+from bridgelang.analysis.stats import Rate, fisher_one_sided, holm, mcnemar_exact, mcnemar_one_sided, wilson
 
 
 def test_exact_mcnemar_small_n_by_hand():

@@ -2,9 +2,9 @@ import json
 
 import pytest
 
-from bridgelang.results import EpisodeRecord, append_jsonl, read_records, versions
-from bridgelang.stats import Rate, wilson
-from bridgelang.summary import labels, rates_by, suite_mode_table
+from bridgelang.core.record import EpisodeRecord, append_jsonl, read_records, versions
+from bridgelang.analysis.stats import Rate, wilson
+from bridgelang.analysis.summary import labels, rates_by, suite_mode_table
 
 
 def test_wilson_matches_known_values():

@@ -16,8 +16,8 @@ import numpy as np
 
 from bridgelang.planners import PlannerInfo
 from bridgelang.planners.result import PlanResult, config_hash, error_result, timed_plan
-from bridgelang.plan_lenient import find_repetition
-from bridgelang.prompt import DEFAULT_PROMPT, PlannerPrompt
+from bridgelang.text.lenient import find_repetition
+from bridgelang.text.prompt import DEFAULT_PROMPT, PlannerPrompt
 
 DTYPES = ("float32", "bfloat16", "float16", "auto")
 GUARD_EVERY = 8  # tokens between repetition checks

@@ -21,7 +21,7 @@ import numpy as np
 
 from bridgelang.planners import PlannerInfo
 from bridgelang.planners.result import PlanResult, config_hash, error_result, timed_plan
-from bridgelang.prompt import DEFAULT_PROMPT, PlannerPrompt
+from bridgelang.text.prompt import DEFAULT_PROMPT, PlannerPrompt
 
 
 def data_url(image: np.ndarray) -> str:

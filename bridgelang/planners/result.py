@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bridgelang.plan import Finding, Plan
-from bridgelang.plan_lenient import parse_lenient
+from bridgelang.text.plan import Finding, Plan
+from bridgelang.text.lenient import parse_lenient
 
 STATUSES = ("ok", "degenerate", "error")
 

@@ -104,7 +104,7 @@ def relation_items(scene, neighbours: int = NEIGHBOURS) -> list[str]:
 
 def subgoals_for(task: str) -> list[str]:
     """The instruction as numbered subgoal texts, "it" resolved to what it stands for."""
-    from bridgelang.policies.scripted.language import compile_instruction  # pure text, no simulator
+    from bridgelang.text.grammar import compile_instruction  # pure text, no simulator
 
     out, last, target = [], None, None
     for s in compile_instruction(task):

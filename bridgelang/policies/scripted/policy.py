@@ -16,7 +16,7 @@ from bridgelang.policies.scripted import motion as m
 from bridgelang.policies.scripted import push
 from bridgelang.policies.scripted import skills as sk
 from bridgelang.policies.scripted.grounding import GroundingError, candidates, ground_object
-from bridgelang.policies.scripted.language import LanguageError, Skill, compile_instruction, split_instruction
+from bridgelang.text.grammar import LanguageError, Skill, compile_instruction, split_instruction
 from bridgelang.policies.scripted.targets import resolve_place
 
 IDLE = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])

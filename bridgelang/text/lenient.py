@@ -16,7 +16,7 @@ from __future__ import annotations
 import re
 import unicodedata
 
-from bridgelang.plan import (
+from bridgelang.text.plan import (
     MAX_TEXT,
     OBJECT_RE,
     RELATION_RE,

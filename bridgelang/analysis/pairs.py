@@ -13,8 +13,8 @@ import math
 from collections import defaultdict
 from dataclasses import dataclass
 
-from bridgelang.stats import Rate, mcnemar_exact
-from bridgelang.summary import modes_of, suites_of
+from bridgelang.analysis.stats import Rate, mcnemar_exact
+from bridgelang.analysis.summary import modes_of, suites_of
 
 ALL = "all suites"
 

@@ -8,15 +8,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bridgelang.bench_config import BenchConfig, Case
+from bridgelang.core.config import BenchConfig, Case
 from bridgelang.envs.protocol import get_protocol
 from bridgelang.envs.suites import get_task
-from bridgelang.instruct import Instructor
+from bridgelang.runner.instruct import Instructor
 from bridgelang.planners import PLANNERS
 from bridgelang.planners.cache import PlanCache
 from bridgelang.policies import POLICIES
-from bridgelang.results import EpisodeRecord, append_jsonl
-from bridgelang.rollout import run_episode
+from bridgelang.core.record import EpisodeRecord, append_jsonl
+from bridgelang.runner.rollout import run_episode
 
 
 class EnvPool:

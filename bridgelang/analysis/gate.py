@@ -15,9 +15,9 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from bridgelang import baselines as bl
-from bridgelang.pairs import ALL, flips, outcomes, pair
-from bridgelang.stats import ALPHA, Rate, fisher_one_sided, holm, mcnemar_one_sided
+from bridgelang.analysis import baselines as bl
+from bridgelang.analysis.pairs import ALL, flips, outcomes, pair
+from bridgelang.analysis.stats import ALPHA, Rate, fisher_one_sided, holm, mcnemar_one_sided
 
 
 @dataclass(frozen=True)
@@ -179,7 +179,7 @@ def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: Gate
     that a baseline is never created silently. ``force_regen`` overwrites the baselines instead
     and reports what changed.
     """
-    from bridgelang.results import read_run
+    from bridgelang.core.record import read_run
 
     meta, run = read_run(run_dir)
     result = GateResult(settings, error_failures=error_failures(run, settings))

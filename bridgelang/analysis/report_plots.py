@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bridgelang.failure_modes import FAILURE_MODES, failure_counts
-from bridgelang.pairs import outcomes, pair, success_rate
-from bridgelang.summary import modes_of, suites_of
+from bridgelang.analysis.failure_modes import FAILURE_MODES, failure_counts
+from bridgelang.analysis.pairs import outcomes, pair, success_rate
+from bridgelang.analysis.summary import modes_of, suites_of
 
 
 def _pyplot():

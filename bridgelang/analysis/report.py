@@ -18,11 +18,11 @@ from pathlib import Path
 
 from tabulate import tabulate
 
-from bridgelang import baselines as bl
-from bridgelang.failure_modes import DEFAULT_THRESHOLDS, FAILURE_MODES, failure_counts
-from bridgelang.pairs import ALL, asymmetry, ratio_text, success_rate
-from bridgelang.results import read_run
-from bridgelang.summary import modes_of, suites_of
+from bridgelang.analysis import baselines as bl
+from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS, FAILURE_MODES, failure_counts
+from bridgelang.analysis.pairs import ALL, asymmetry, ratio_text, success_rate
+from bridgelang.core.record import read_run
+from bridgelang.analysis.summary import modes_of, suites_of
 
 LAYOUTS = {  # table -> (title, our modes in row order)
     "T1": ("Overall performance by suite", ("none", "cleaned")),
@@ -158,7 +158,7 @@ def load_runs(run_dirs: list[Path], suites: list[str] | None = None) -> tuple[li
 def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_dir: Path = bl.DEFAULT_DIR,
                  suites: list[str] | None = None) -> tuple[Path, Path]:
     """Write report.md, report.html and the plots' PNGs; returns the two report paths."""
-    from bridgelang import report_plots, summary
+    from bridgelang.analysis import report_plots, summary
 
     run_dirs = [Path(d) for d in run_dirs]
     out_dir = Path(out_dir or run_dirs[0])

@@ -71,7 +71,7 @@ class EpisodeRecord:
     plan_cached: bool | None = None
     plan_error: str | None = None
     plan_fallback: bool = False  # the plan was unusable: the policy got the task alone
-    # features of the trajectory's tail for the failure-mode labels (bridgelang.failure_modes)
+    # features of the trajectory's tail for the failure-mode labels (bridgelang.analysis.failure_modes)
     trajectory: dict | None = None
     policy_s: float = 0.0
     sim_s: float = 0.0

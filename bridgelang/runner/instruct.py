@@ -6,8 +6,8 @@ the plan's status and findings, the policy gets the task alone, and ``plan_fallb
 
 from __future__ import annotations
 
-from bridgelang.clean import clean_plan
-from bridgelang.fuse import fuse
+from bridgelang.text.clean import clean_plan
+from bridgelang.text.fuse import fuse
 
 FIRST_FRAME_CAMERA = "agentview"
 

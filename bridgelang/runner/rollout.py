@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from bridgelang.envs.protocol import SETTLE_ACTION, Protocol
-from bridgelang.failure_modes import trajectory_features
-from bridgelang.results import EpisodeRecord
+from bridgelang.analysis.failure_modes import trajectory_features
+from bridgelang.core.record import EpisodeRecord
 
 
 @dataclass

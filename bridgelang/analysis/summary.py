@@ -6,7 +6,7 @@ from collections import defaultdict
 
 from tabulate import tabulate
 
-from bridgelang.stats import Rate
+from bridgelang.analysis.stats import Rate
 
 
 def suites_of(records: list[dict]) -> list[str]:
@@ -19,7 +19,7 @@ def suites_of(records: list[dict]) -> list[str]:
 
 def modes_of(records: list[dict]) -> list[str]:
     """The modes present, in fuse.MODES order (none first)."""
-    from bridgelang.fuse import MODES
+    from bridgelang.text.fuse import MODES
 
     present = {r["mode"] for r in records}
     return [m for m in MODES if m in present] + sorted(present - set(MODES))
@@ -106,7 +106,7 @@ def planner_line(records: list[dict]) -> str | None:
 
 def asymmetry_lines(records: list[dict]) -> list[str]:
     """The asymmetry check's short form: per mode and suite, fixes, breaks, ratio and McNemar p."""
-    from bridgelang.pairs import asymmetry, ratio_text
+    from bridgelang.analysis.pairs import asymmetry, ratio_text
 
     rows = [[a.mode, a.suite, a.paired.n, f"{100 * a.paired.reference_rate.value:.1f}%",
              f"{100 * a.paired.other_rate.value:.1f}%", a.paired.fixes, a.paired.breaks,
@@ -120,7 +120,7 @@ def asymmetry_lines(records: list[dict]) -> list[str]:
 
 def short_form(records: list[dict]) -> list[str]:
     """What the terminal shows after a run: who, rates, asymmetry, failure modes, timing, plans."""
-    from bridgelang.failure_modes import failure_line
+    from bridgelang.analysis.failure_modes import failure_line
 
     lines = [labels(records), suite_mode_table(records), *asymmetry_lines(records), failure_line(records),
              timing_line(records)]

@@ -18,8 +18,8 @@ import hashlib
 import random
 import string
 
-from bridgelang.clean import CleanConfig, clean_plan
-from bridgelang.plan import Plan, render
+from bridgelang.text.clean import CleanConfig, clean_plan
+from bridgelang.text.plan import Plan, render
 from bridgelang.registry import check_name
 
 MODES = ("none", "cleaned", "raw", "full", "random", "common_action")

@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from bridgelang.pairs import case_key, succeeded
+from bridgelang.analysis.pairs import case_key, succeeded
 
 DEFAULT_DIR = Path("baselines")
 PUBLISHED_FILE = "published/plug-and-think-tables.json"
@@ -171,7 +171,7 @@ def regenerate(path: Path, key: BaselineKey, records: list[dict], run_meta: dict
 
 def update_from_run(run_dir: Path, root: Path = DEFAULT_DIR) -> list[str]:
     """Write (or overwrite) the baselines of a recorded run; returns one diff line per file."""
-    from bridgelang.results import read_run
+    from bridgelang.core.record import read_run
 
     meta, records = read_run(run_dir)
     return [regenerate(baseline_path(root, key), key, records, meta) for key in keys_of_run(records, meta["config"])]

@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass, field
 
 from bridgelang.envs.protocol import get_protocol
 from bridgelang.envs.suites import MAIN_SUITES, N_INIT_STATES, check_suite
-from bridgelang.fuse import PLAN_MODES, check_modes
+from bridgelang.text.fuse import PLAN_MODES, check_modes
 from bridgelang.planners import PLANNERS
 from bridgelang.policies import POLICIES
 

@@ -1,0 +1,1 @@
+"""From records to verdicts: statistics, pairing, summaries, failure modes, baselines, the gate, the report."""

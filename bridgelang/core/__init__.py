@@ -1,0 +1,1 @@
+"""The episode contract every command reads and writes: case, run configuration, record, observation."""

@@ -1,0 +1,1 @@
+"""Servers that put a backend behind a standard protocol (serve-planner: OpenAI-compatible chat completions)."""
