@@ -3,26 +3,35 @@
     pytest bench -k libero_goal                 # 10 tasks x 5 init states x modes none, cleaned
     pytest bench -k "libero_spatial-t00-i00-s7-none"   # exactly one episode
     pytest bench --suites libero_10 --episodes 50 -n 2
-    pytest bench -k libero_goal --gate          # then gate it against baselines/recorded/
+    pytest bench -k libero_goal --gate --strict  # then gate it against baselines/recorded/
+    pytest bench --resume RUN_ID                 # play only what RUN_ID has not recorded
+    pytest bench --shard 1/4                     # the second of four shards (bridgelang merge joins them)
 
 Each case plays one episode and appends its record to reports/<run-id>/episodes.jsonl. A case
-passes when its episode ran and was recorded, success or not; it fails when the episode
-ended in an error (recorded with its reason), and errors when the harness itself broke.
+passes when its episode was played and recorded — a success, a failure or a refusal of the
+task: the benchmark measures success rates, it does not require success. It fails when the
+episode ended in an error (recorded with its reason), and errors when the harness itself broke.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import time
 from pathlib import Path
 
 import pytest
 
-from bridgelang.core.config import DEFAULT_EPISODES, DEFAULT_SEED, BenchConfig, planner_options
-from bridgelang.envs.suites import MAIN_SUITES, tasks
+from bridgelang.core.config import DEFAULT_EPISODES, DEFAULT_SEED, BenchConfig, key_values
+from bridgelang.core.errors import BackendUnavailable
+from bridgelang.core.record import versions
+from bridgelang.envs.suites import MAIN_SUITES, n_init_states, tasks
 from bridgelang.registry import UnknownNameError
-from bridgelang.core.record import git_commit, new_run_id, read_records, versions
+from bridgelang.runner.store import (RECORDS, git_commit, new_run_id, read_meta, read_records, recorded_case_ids,
+                                     repair_torn_tail, write_meta)
 
 RUN_ID_KEY = "bridgelang_run_id"
+VIDEO_CHOICES = ("none", "failures", "all")
 
 
 def pytest_addoption(parser):
@@ -39,16 +48,23 @@ def pytest_addoption(parser):
     g.addoption("--episodes", type=int, default=DEFAULT_EPISODES, help="init states 0..N-1 (default 5)")
     g.addoption("--init-states", default="", help="explicit init states, e.g. 0,3,7 (overrides --episodes)")
     g.addoption("--seeds", default=str(DEFAULT_SEED), help="seeds, e.g. 7,8,9 (default 7)")
-    g.addoption("--suites", default=",".join(MAIN_SUITES), help="suites, comma-separated")
+    g.addoption("--suites", default=",".join(MAIN_SUITES), help="suites, comma-separated (`bridgelang suites` lists them)")
     g.addoption("--protocol", default="openvla", help="evaluation protocol: openvla or lerobot")
     g.addoption("--run-id", default=None, help="run id (default: timestamp + random)")
+    g.addoption("--resume", default=None, metavar="RUN_ID",
+                help="continue run RUN_ID: skip the cases it has recorded; refused if the configuration changed")
+    g.addoption("--shard", default=None, metavar="I/N", help="play only shard I of N (0-based; balanced by task)")
     g.addoption("--gate", action="store_true",
                 help="after the run, gate it against the recorded baseline of its configuration (fails on a regression; "
                      "a missing baseline is written and fails the run)")
+    g.addoption("--gate-against", default=None, metavar="CONFIG_HASH",
+                help="gate against the baselines of another configuration (e.g. the checkpoint before)")
     g.addoption("--force-regen", action="store_true",
-                help="overwrite the recorded baselines of this configuration with this run, printing what changed")
+                help="overwrite the recorded baselines of this configuration with this run, print what changed, and fail")
     g.addoption("--baselines-dir", default="baselines", help="baselines directory (default: baselines)")
     g.addoption("--reports-dir", default="reports", help="where runs are written (default: reports)")
+    g.addoption("--video", default="none", choices=VIDEO_CHOICES,
+                help="after the run, replay the failed (or all) cases with the camera on and write MP4s (default: none)")
 
 
 def _bench_config(config) -> BenchConfig:
@@ -59,8 +75,8 @@ def _bench_config(config) -> BenchConfig:
                 suites=o("--suites"), modes=o("--modes"), episodes=o("--episodes"),
                 init_states=o("--init-states"), seeds=o("--seeds"), policy=o("--policy"),
                 planner=o("--planner"), protocol=o("--protocol"),
-                planner_options=planner_options(o("--planner-option")),
-                policy_options=planner_options(o("--policy-option"), "--policy-option"),
+                planner_options=key_values(o("--planner-option")),
+                policy_options=key_values(o("--policy-option"), "--policy-option"),
             )
         except (UnknownNameError, ValueError) as exc:
             raise pytest.UsageError(str(exc)) from None
@@ -71,19 +87,71 @@ def _is_worker(config) -> bool:
     return hasattr(config, "workerinput")
 
 
+def _run_dir(config) -> Path:
+    return Path(config.getoption("--reports-dir")) / config._bridgelang_run_id
+
+
 def pytest_configure(config):
     bench = _bench_config(config)
     if _is_worker(config):
         config._bridgelang_run_id = config.workerinput[RUN_ID_KEY]
-        return
-    config._bridgelang_run_id = config.getoption("--run-id") or new_run_id()
-    run_dir = Path(config.getoption("--reports-dir")) / config._bridgelang_run_id
-    run_dir.mkdir(parents=True, exist_ok=True)
-    from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS
+        from bridgelang.envs.runtime import pin_worker_to_core
 
-    meta = {"run_id": config._bridgelang_run_id, "commit": git_commit(), "config": bench.as_record(), "versions": versions(),
-            "failure_mode_thresholds": DEFAULT_THRESHOLDS.as_record(), "args": config.invocation_params.args}
-    (run_dir / "run.json").write_text(json.dumps(meta, indent=2, default=str))
+        pin_worker_to_core(os.environ.get("PYTEST_XDIST_WORKER", ""))
+        return
+    _check_health(bench)
+    resume = config.getoption("--resume")
+    config._bridgelang_run_id = resume or config.getoption("--run-id") or new_run_id()
+    run_dir = _run_dir(config)
+    if resume:
+        meta = _resumable(run_dir, bench)
+        meta.setdefault("resumed", []).append({"at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "commit": git_commit(),
+                                               "args": list(config.invocation_params.args)})
+    else:
+        if (run_dir / RECORDS).exists():
+            raise pytest.UsageError(f"run {config._bridgelang_run_id} already has records in {run_dir}; "
+                                    f"continue it with --resume {config._bridgelang_run_id}, or pick another --run-id")
+        meta = _new_meta(config, bench)
+    write_meta(run_dir, meta)
+
+
+def _new_meta(config, bench: BenchConfig) -> dict:
+    from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS
+    from bridgelang.envs.protocol import get_protocol
+
+    cache = config.getoption("--plan-cache")
+    return {"run_id": config._bridgelang_run_id, "commit": git_commit(), "config": bench.as_record(),
+            "run_config": bench.run.as_record(), "config_hash": bench.run.hash,
+            "seeding": get_protocol(bench.protocol).seeding, "shard": config.getoption("--shard"),
+            "plan_cache": None if cache == "off" else cache, "versions": versions(),
+            "failure_mode_thresholds": DEFAULT_THRESHOLDS.as_record(), "args": list(config.invocation_params.args)}
+
+
+def _resumable(run_dir: Path, bench: BenchConfig) -> dict:
+    try:
+        meta = read_meta(run_dir)
+    except FileNotFoundError as exc:
+        raise pytest.UsageError(f"--resume: {exc}") from None
+    if meta.get("config_hash") != bench.run.hash:
+        changed = bench.run.differences(meta.get("run_config") or {})
+        raise pytest.UsageError(f"--resume {meta.get('run_id')}: the configuration changed (config hash "
+                                f"{meta.get('config_hash')} -> {bench.run.hash}): " + "; ".join(changed))
+    if repair_torn_tail(run_dir / RECORDS):
+        print(f"resume: cut a torn last line off {run_dir / RECORDS} (the run was killed while writing it)")
+    return meta
+
+
+def _check_health(bench: BenchConfig) -> None:
+    """A dead backend fails the run here, with its message, instead of every episode."""
+    from bridgelang.runner.session import build_policy
+
+    policy = build_policy(bench.run)
+    try:
+        policy.health()
+    except BackendUnavailable as exc:
+        raise pytest.UsageError(f"policy {bench.policy!r} is not available: {exc}") from None
+    finally:
+        policy.close()
 
 
 def pytest_configure_node(node):  # xdist: every worker writes into the controller's run
@@ -92,15 +160,45 @@ def pytest_configure_node(node):  # xdist: every worker writes into the controll
 
 def pytest_generate_tests(metafunc):
     if "case" in metafunc.fixturenames:
-        cases = _bench_config(metafunc.config).cases(lambda s: len(tasks(s)))
+        bench = _bench_config(metafunc.config)
+        _check_init_states(bench)
+        cases = bench.cases(lambda s: len(tasks(s)))
+        shard = metafunc.config.getoption("--shard")
+        if shard:
+            from bridgelang.runner.shards import parse_shard, shard_cases
+
+            try:
+                cases = shard_cases(cases, *parse_shard(shard))
+            except ValueError as exc:
+                raise pytest.UsageError(str(exc)) from None
         metafunc.parametrize("case", cases, ids=[c.id for c in cases])
 
 
+def _check_init_states(bench: BenchConfig) -> None:
+    for suite in bench.suites:
+        n = n_init_states(suite)
+        if max(bench.init_states) >= n:
+            raise pytest.UsageError(f"{suite} has {n} init states per task (0..{n - 1}); "
+                                    f"asked for {max(bench.init_states)}: use --episodes {n} or fewer")
+
+
 def pytest_collection_modifyitems(config, items):
+    done = recorded_case_ids(_run_dir(config)) if config.getoption("--resume") else set()
+    keep, skipped = [], []
     for item in items:
         case = getattr(item, "callspec", None) and item.callspec.params.get("case")
-        if case is not None:  # keep a task's episodes on one worker, so its env is reused
-            item.add_marker(pytest.mark.xdist_group(case.task_key))
+        if case is None:
+            keep.append(item)
+            continue
+        if case.id in done:
+            skipped.append(item)
+            continue
+        item.add_marker(pytest.mark.xdist_group(case.task_key))  # a task's episodes on one worker: its env is reused
+        keep.append(item)
+    if skipped:
+        config.hook.pytest_deselected(items=skipped)
+        items[:] = keep
+    config._bridgelang_resumed = len(skipped)
 
 
 @pytest.fixture(scope="session")
@@ -115,23 +213,45 @@ def bench_session(pytestconfig):
 
 
 def pytest_sessionfinish(session, exitstatus):
-    """The gate runs on the controller once every episode is recorded; it can fail the run."""
+    """On the controller, once every episode is recorded: replay videos, then the gate. With
+    --gate (or --force-regen) the gate decides the exit status; without it the verdict is printed
+    when a baseline of the configuration exists."""
     config = session.config
-    if _is_worker(config) or config.option.collectonly or not (config.getoption("--gate") or config.getoption("--force-regen")):
+    if _is_worker(config) or config.option.collectonly:
         return
-    from bridgelang.analysis.gate import GateSettings, gate_run, save_gate
+    run_dir = _run_dir(config)
+    if not (run_dir / RECORDS).exists():
+        if config.getoption("--gate") or config.getoption("--force-regen"):
+            config._bridgelang_gate = ["gate: no episodes were recorded; nothing to gate"]
+            session.exitstatus = pytest.ExitCode.TESTS_FAILED
+        return
+    if config.getoption("--video") != "none":
+        from bridgelang.runner.replay import replay_run
 
-    run_dir = Path(config.getoption("--reports-dir")) / config._bridgelang_run_id
-    if not (run_dir / "episodes.jsonl").exists():
-        config._bridgelang_gate = ["gate: no episodes were recorded; nothing to gate"]
-        session.exitstatus = pytest.ExitCode.TESTS_FAILED
-        return
+        config._bridgelang_videos = replay_run(run_dir, which=config.getoption("--video"))
+    _gate(session, config, run_dir)
+
+
+def _gate(session, config, run_dir: Path) -> None:
+    from bridgelang.analysis import baselines as bl
+    from bridgelang.analysis.gate import GateSettings, gate_run, save_gate
+    from bridgelang.runner.store import read_run
+
+    enforce, regen = config.getoption("--gate"), config.getoption("--force-regen")
+    baselines_dir, against = Path(config.getoption("--baselines-dir")), config.getoption("--gate-against")
+    if not (enforce or regen):
+        meta, records = read_run(run_dir)
+        if not any(bl.find_baseline(baselines_dir, k, against) for k in bl.keys_of_run(records, meta)):
+            return
     # --strict is pytest's own flag (it also turns on pytest's strict mode); with --gate it fails on any flip
-    result = gate_run(run_dir, Path(config.getoption("--baselines-dir")), GateSettings(strict=bool(config.getoption("strict"))),
-                      force_regen=config.getoption("--force-regen"))
+    settings = GateSettings(strict=bool(config.getoption("strict")))
+    result = gate_run(run_dir, baselines_dir, settings, force_regen=regen, against=against)
     save_gate(result, run_dir)
-    config._bridgelang_gate = result.lines()
-    if result.failed and not config.getoption("--force-regen"):
+    lines = result.lines()
+    if not (enforce or regen):
+        lines[-1] += " (informational: pass --gate to make the run's exit status follow it)"
+    config._bridgelang_gate = lines
+    if result.failed and (enforce or regen):
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
@@ -140,15 +260,20 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
         return
     from bridgelang.analysis import summary
 
-    path = Path(config.getoption("--reports-dir")) / config._bridgelang_run_id / "episodes.jsonl"
+    path = _run_dir(config) / RECORDS
     if not path.exists():
         return
     records = read_records(path)
     tr = terminalreporter
     tr.section("bridgelang results")
+    if getattr(config, "_bridgelang_resumed", 0):
+        tr.write_line(f"resumed: {config._bridgelang_resumed} cases were already recorded and were not played again")
     for line in summary.short_form(records):
         tr.write_line(line)
-    tr.write_line(f"records: {path} ({len(records)} episodes); versions: {json.dumps(records[0]['versions'])}")
+    tr.write_line(f"records: {path} ({len(records)} episodes); config {records[-1].config_hash}; "
+                  f"versions: {json.dumps(records[-1].versions)}")
+    for line in getattr(config, "_bridgelang_videos", None) or []:
+        tr.write_line(line)
     gate = getattr(config, "_bridgelang_gate", None)
     if gate is not None:
         tr.section("bridgelang gate")

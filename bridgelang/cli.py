@@ -32,7 +32,7 @@ def _versions(args) -> int:
 
 def _summary(args) -> int:
     from bridgelang.analysis import summary
-    from bridgelang.core.record import read_records
+    from bridgelang.runner.store import read_records
 
     path = Path(args.run)
     path = path / "episodes.jsonl" if path.is_dir() else path
@@ -78,19 +78,19 @@ def _table(args) -> int:
     """Write the per-task table of one run, or of several runs that cover different cases (the
     four suites played as two runs), as JSON with config and versions, and markdown."""
     from bridgelang.analysis import summary
-    from bridgelang.core.record import git_commit, read_records
+    from bridgelang.runner.store import git_commit, read_records
 
     records, sources = [], []
     for path in args.run:
         run = Path(path)
         rows = read_records(run / "episodes.jsonl")
         if args.modes:
-            rows = [r for r in rows if r["mode"] in args.modes.split(",")]
+            rows = [r for r in rows if r.mode in args.modes.split(",")]
         meta = json.loads((run / "run.json").read_text()) if (run / "run.json").exists() else {}
         commit = args.commit or meta.get("commit") or f"{git_commit()} (HEAD when tabled; the run did not record one)"
         sources.append({"run": run.name, "commit": commit, "config": meta.get("config"), "episodes": len(rows)})
         records.extend(rows)
-    seen = Counter((r["suite"], r["task_id"], r["init_state"], r["seed"], r["mode"]) for r in records)
+    seen = Counter(r.case_id for r in records)
     twice = [k for k, n in seen.items() if n > 1]
     if twice:
         print(f"error: {len(twice)} cases are in more than one run (first: {twice[0]}); a table counts each case once",
@@ -101,7 +101,7 @@ def _table(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     body = {"source_run": " + ".join(s["run"] for s in sources), "commit": ", ".join(commits),
             "config": sources[0]["config"] if len(sources) == 1 else None, "sources": sources,
-            "versions": records[0]["versions"] if records else {},
+            "versions": records[0].versions if records else {},
             "labels": summary.labels(records) if records else "", "suites": summary.suite_mode_table(records),
             "tasks": summary.per_task_rows(records)}
     out.with_suffix(".json").write_text(json.dumps(body, indent=1) + "\n")
@@ -114,16 +114,17 @@ def _table(args) -> int:
 
 
 def _build_planner(args):
-    from bridgelang.core.config import planner_options
+    from bridgelang.core.config import key_values
     from bridgelang.planners import PLANNERS
 
-    return PLANNERS.build(PLANNERS.check(args.planner), **planner_options(args.planner_option))
+    return PLANNERS.build(PLANNERS.check(args.planner), **key_values(args.planner_option))
 
 
 def _plan(args) -> int:
     """Plan every (task, init state) of a suite once into the cache; a rerun only fills gaps."""
     from tqdm import tqdm
 
+    from bridgelang.core.case import scene_seed
     from bridgelang.envs.protocol import get_protocol
     from bridgelang.envs.suites import check_suite, tasks
     from bridgelang.runner.instruct import first_frame
@@ -142,7 +143,7 @@ def _plan(args) -> int:
         for task in tasks(suite):
             with LiberoEnv(task, cameras=info.needs_image, camera_size=protocol.camera_size) as env:
                 for init in range(args.episodes):
-                    reset_and_settle(env, init, protocol)
+                    reset_and_settle(env, init, scene_seed(suite, task.task_id, init, args.seed), protocol)
                     image, scene = first_frame(env, info, task.language)
                     result = cache.plan(image, task.language, scene)
                     statuses[result.status] = statuses.get(result.status, 0) + 1
@@ -189,6 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=50, help="init states 0..N-1 (default 50)")
     p.add_argument("--cache", default="reports/plan_cache.sqlite", help="the bench's plan cache")
     p.add_argument("--protocol", default="openvla")
+    p.add_argument("--seed", type=int, default=7, help="the cases' seed, which seeds their scenes (default 7)")
     _planner_args(p)
     p.set_defaults(func=_plan)
     p = sub.add_parser("serve-planner", help="serve a planner on an OpenAI-compatible /v1/chat/completions route")

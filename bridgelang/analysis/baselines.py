@@ -3,11 +3,14 @@
 Published tables (``baselines/published/``) are the paper's numbers with their source. They
 are shown beside ours and never gated.
 
-A recorded baseline (``baselines/recorded/<policy>__<planner>__<modes>__<suite>.json``) is one
-configuration's per-episode outcomes, so that a later run can be paired with it case by case.
-It is written one episode per line so that an update reads as a reviewable diff, and only by
-an explicit ``--force-regen`` or ``bridgelang baseline update RUN``; when the gate finds no
-baseline it writes one and fails the run, so a baseline is never created silently.
+A recorded baseline is one configuration's per-episode outcomes, so that a later run can be
+paired with it case by case. Its file is named for people and keyed by the run's config hash
+(``baselines/recorded/<policy>__<planner>__<modes>__<suite>__<config hash>.json``): two
+checkpoints of one policy, or two model paths of one planner, never share a baseline. It is
+written one episode per line so that an update reads as a reviewable diff, and only by an
+explicit ``--force-regen`` (which then fails the run, so a regeneration is never a green run by
+accident) or ``bridgelang baseline update RUN``; when the gate finds no baseline it writes one
+and fails the run, so a baseline never appears silently.
 """
 
 from __future__ import annotations
@@ -17,11 +20,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from bridgelang.analysis.pairs import case_key, succeeded
+from bridgelang.core.record import EpisodeRecord
 
 DEFAULT_DIR = Path("baselines")
 PUBLISHED_FILE = "published/plug-and-think-tables.json"
-EPISODE_FIELDS = ("task_id", "init_state", "seed", "mode", "success", "status", "steps")
+EPISODE_FIELDS = ("task_id", "init_state", "seed", "mode", "success", "status", "steps", "trajectory_hash")
 
 
 class BaselineError(ValueError):
@@ -54,64 +57,97 @@ def published_rate(tables: dict, table: str, suite: str, *, mode: str | None = N
 # -- recorded -------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class BaselineKey:
-    """The configuration a recorded baseline belongs to."""
+    """The configuration a recorded baseline belongs to: a readable name and the config hash."""
 
     policy: str
     planner: str
     modes: tuple[str, ...]
     suite: str
+    config_hash: str
+
+    @property
+    def name(self) -> str:
+        return f"{self.policy}__{self.planner}__{'+'.join(self.modes)}__{self.suite}"
 
     def filename(self) -> str:
-        return f"{self.policy}__{self.planner}__{'+'.join(self.modes)}__{self.suite}.json"
+        return f"{self.name}__{self.config_hash}.json"
 
 
-def keys_of_run(records: list[dict], run_config: dict) -> list[BaselineKey]:
-    """One key per suite that the run played: its policy, planner and configured modes."""
-    modes = tuple(run_config["modes"])
-    return [BaselineKey(run_config["policy"], run_config["planner"], modes, s)
-            for s in sorted({r["suite"] for r in records})]
+def run_config_hash(meta: dict) -> str:
+    if not meta.get("config_hash"):
+        raise BaselineError(f"run {meta.get('run_id')!r} has no config_hash in its run.json: recorded before runs were "
+                            "keyed by configuration; rerun it")
+    return meta["config_hash"]
+
+
+def keys_of_run(records: list[EpisodeRecord], meta: dict) -> list[BaselineKey]:
+    """One key per suite that the run played: its policy, planner, configured modes and hash."""
+    config, digest = meta["config"], run_config_hash(meta)
+    return [BaselineKey(config["policy"], config["planner"], tuple(config["modes"]), s, digest)
+            for s in sorted({r.suite for r in records})]
 
 
 def baseline_path(root: Path, key: BaselineKey) -> Path:
     return Path(root) / "recorded" / key.filename()
 
 
-def find_baseline(root: Path, key: BaselineKey) -> Path | None:
-    """The baseline for ``key``: its own file, else one of the same policy, planner and suite
-    whose modes include all of the key's (the same cases, more modes), the smallest such."""
-    exact = baseline_path(root, key)
+def _parse_name(path: Path) -> tuple[str, str, tuple[str, ...], str, str | None] | None:
+    """(policy, planner, modes, suite, hash or None for a file named before hashes)."""
+    parts = path.stem.split("__")
+    if len(parts) == 5:
+        return parts[0], parts[1], tuple(parts[2].split("+")), parts[3], parts[4]
+    if len(parts) == 4:
+        return parts[0], parts[1], tuple(parts[2].split("+")), parts[3], None
+    return None
+
+
+def find_baseline(root: Path, key: BaselineKey, against: str | None = None) -> Path | None:
+    """The baseline for ``key`` (or for config hash ``against``): its own file, else one of the
+    same configuration and suite whose modes include all of the key's, the smallest such."""
+    digest = against or key.config_hash
+    exact = Path(root) / "recorded" / f"{key.name}__{digest}.json"
     if exact.exists():
         return exact
     wider = []
-    for path in (Path(root) / "recorded").glob(f"{key.policy}__{key.planner}__*__{key.suite}.json"):
-        modes = path.name[len(f"{key.policy}__{key.planner}__"):-len(f"__{key.suite}.json")].split("+")
-        if set(key.modes) <= set(modes):
-            wider.append((len(modes), path.name, path))
+    for path in (Path(root) / "recorded").glob(f"*__{key.suite}__{digest}.json"):
+        parsed = _parse_name(path)
+        if parsed and (against or parsed[:2] == (key.policy, key.planner)) and set(key.modes) <= set(parsed[2]):
+            wider.append((len(parsed[2]), path.name, path))
     return min(wider)[2] if wider else None
 
 
-def make_baseline(key: BaselineKey, records: list[dict], run_meta: dict) -> dict:
+def predecessors(root: Path, key: BaselineKey) -> list[Path]:
+    """Baselines of the same readable name under another config hash (or none): what a new
+    protocol, simulator version or option set supersedes."""
+    return sorted(p for p in (Path(root) / "recorded").glob(f"{key.name}*.json")
+                  if p.name != key.filename() and (_parse_name(p) or (None,) * 4)[:4] == (key.policy, key.planner, key.modes, key.suite))
+
+
+def make_baseline(key: BaselineKey, records: list[EpisodeRecord], run_meta: dict) -> dict:
     """The baseline document for ``key`` from a run's records (that suite, those modes)."""
     chosen = {}
     for r in records:
-        if r["suite"] == key.suite and r["mode"] in key.modes:
-            chosen[(r["mode"], case_key(r))] = r  # a case played twice keeps its last record
+        if r.suite == key.suite and r.mode in key.modes:
+            chosen[(r.mode, r.pair_key)] = r  # a case played twice keeps its last record
     episodes = [_episode(r) for _, r in sorted(chosen.items())]
     if not episodes:
         raise BaselineError(f"run {run_meta.get('run_id')!r} has no episodes for {key}")
+    config = run_meta["config"]
     return {
         "kind": "recorded",
         "config": {"policy": key.policy, "planner": key.planner, "modes": list(key.modes), "suite": key.suite,
-                   "protocol": run_meta["config"]["protocol"], "policy_options": run_meta["config"].get("policy_options", {})},
+                   "protocol": config["protocol"], "policy_options": config.get("policy_options", {}),
+                   "planner_options": config.get("planner_options", {}), "config_hash": key.config_hash,
+                   "run": run_meta.get("run_config")},
         "source": {"run_id": run_meta.get("run_id"), "commit": run_meta.get("commit"),
                    "versions": run_meta.get("versions"), "written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")},
         "episodes": episodes,
     }
 
 
-def _episode(r: dict) -> dict:
-    out = {k: r[k] for k in EPISODE_FIELDS}
-    out["success"] = succeeded(r)
+def _episode(r: EpisodeRecord) -> dict:
+    out = {k: getattr(r, k) for k in EPISODE_FIELDS}
+    out["success"] = r.succeeded
     return out
 
 
@@ -137,41 +173,61 @@ def read_baseline(path: Path) -> dict:
     return doc
 
 
-def baseline_records(doc: dict) -> list[dict]:
-    """A baseline's episodes in the record shape the statistics read."""
+def baseline_records(doc: dict) -> list[EpisodeRecord]:
+    """A baseline's episodes as records (the fields a baseline keeps; the rest default)."""
     suite = doc["config"]["suite"]
-    return [{**e, "suite": suite} for e in doc["episodes"]]
+    return [EpisodeRecord.from_dict({**e, "suite": suite}) for e in doc["episodes"]]
 
 
 def diff_baselines(old: dict | None, new: dict) -> dict:
-    """What a regeneration changes: cases added, removed, and flipped (with the new outcome)."""
+    """What a regeneration changes: cases added, removed, flipped (with the new outcome), and
+    cases whose outcome held but whose trajectory changed."""
     def index(doc):
-        return {} if doc is None else {(e["mode"], e["task_id"], e["init_state"], e["seed"]): e["success"]
-                                       for e in doc["episodes"]}
+        return {} if doc is None else {(e["mode"], e["task_id"], e["init_state"], e["seed"]): e for e in doc["episodes"]}
     a, b = index(old), index(new)
+    shared = a.keys() & b.keys()
     return {"added": sorted(b.keys() - a.keys()), "removed": sorted(a.keys() - b.keys()),
-            "flipped": sorted((k, b[k]) for k in a.keys() & b.keys() if a[k] != b[k])}
+            "flipped": sorted((k, b[k]["success"]) for k in shared if a[k]["success"] != b[k]["success"]),
+            "retraced": sorted(k for k in shared if a[k]["success"] == b[k]["success"]
+                               and a[k].get("trajectory_hash") != b[k].get("trajectory_hash"))}
 
 
-def diff_text(path: Path, diff: dict) -> str:
+def diff_text(path: Path, diff: dict, old_path: Path | None = None) -> str:
     flips = ", ".join(f"{m} t{t:02d} i{i:02d} s{s} -> {'success' if ok else 'failure'}"
                       for (m, t, i, s), ok in diff["flipped"][:10])
     more = f" (+{len(diff['flipped']) - 10} more)" if len(diff["flipped"]) > 10 else ""
-    return (f"{path}: {len(diff['added'])} episodes added, {len(diff['removed'])} removed, "
-            f"{len(diff['flipped'])} flipped" + (f": {flips}{more}" if flips else ""))
+    against = f" (against {old_path.name})" if old_path is not None and old_path != path else ""
+    return (f"{path}{against}: {len(diff['added'])} episodes added, {len(diff['removed'])} removed, "
+            f"{len(diff['flipped'])} flipped, {len(diff['retraced'])} same outcome on another trajectory"
+            + (f"; flipped: {flips}{more}" if flips else ""))
 
 
-def regenerate(path: Path, key: BaselineKey, records: list[dict], run_meta: dict) -> str:
-    """Write ``key``'s baseline at ``path`` from a run; returns what changed against the old file."""
-    old = read_baseline(path) if path.exists() else None
+def regenerate(path: Path, key: BaselineKey, records: list[EpisodeRecord], run_meta: dict,
+               previous: Path | None = None) -> str:
+    """Write ``key``'s baseline at ``path`` from a run; returns what changed against the file it
+    replaces (``path`` itself, else ``previous``)."""
+    old_path = path if path.exists() else previous
+    old = read_baseline(old_path) if old_path is not None else None
     new = make_baseline(key, records, run_meta)
     write_baseline(path, new)
-    return diff_text(path, diff_baselines(old, new))
+    return diff_text(path, diff_baselines(old, new), old_path)
 
 
-def update_from_run(run_dir: Path, root: Path = DEFAULT_DIR) -> list[str]:
-    """Write (or overwrite) the baselines of a recorded run; returns one diff line per file."""
-    from bridgelang.core.record import read_run
+def update_from_run(run_dir: Path, root: Path = DEFAULT_DIR, replace: bool = False) -> list[str]:
+    """Write (or overwrite) the baselines of a recorded run; one diff line per file, against the
+    file of the same name and hash, else its predecessor under another hash, which ``replace``
+    deletes."""
+    from bridgelang.runner.store import read_run
 
     meta, records = read_run(run_dir)
-    return [regenerate(baseline_path(root, key), key, records, meta) for key in keys_of_run(records, meta["config"])]
+    lines = []
+    for key in keys_of_run(records, meta):
+        path, older = baseline_path(root, key), predecessors(root, key)
+        lines.append(regenerate(path, key, records, meta, older[-1] if older else None))
+        for p in older:
+            if replace:
+                p.unlink()
+                lines.append(f"removed superseded baseline {p}")
+            else:
+                lines.append(f"superseded by this configuration: {p} (remove it with --replace)")
+    return lines

@@ -10,6 +10,7 @@ changed and printed without replaying anything:
   the net displacement is a small part of the path (``jitter_net_ratio``), typically after a
   failed grasp;
 - ``timeout``: moving but unfinished;
+- ``refused``: the policy declined the instruction before or while acting;
 - ``error``: the episode ended in an error.
 """
 
@@ -21,7 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 TAIL_STEPS = 50  # the window the features describe: the last 50 policy steps (2.5 s at 20 Hz)
-FAILURE_MODES = ("frozen", "jitter", "timeout", "error")
+FAILURE_MODES = ("frozen", "jitter", "timeout", "refused", "error")
 
 
 @dataclass(frozen=True)
@@ -70,13 +71,15 @@ def _toggles(gripper: np.ndarray) -> int:
     return int(np.sum(signs[1:] != signs[:-1])) if len(signs) > 1 else 0
 
 
-def failure_mode(record: dict, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> str | None:
+def failure_mode(record, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> str | None:
     """The failed episode's mode, or None for a success."""
-    if record.get("status") == "error":
+    if record.is_error:
         return "error"
-    if record.get("success"):
+    if record.is_refused:
+        return "refused"
+    if record.succeeded:
         return None
-    feats = record.get("trajectory")
+    feats = record.trajectory
     if not feats:
         return "timeout"  # a record from before trajectories were kept: unfinished is all we know
     if feats["tail_path_m"] < thresholds.frozen_path_m:
@@ -87,11 +90,11 @@ def failure_mode(record: dict, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> s
     return "timeout"
 
 
-def failure_counts(records: list[dict], thresholds: Thresholds = DEFAULT_THRESHOLDS) -> Counter:
+def failure_counts(records: list, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> Counter:
     return Counter(m for m in (failure_mode(r, thresholds) for r in records) if m is not None)
 
 
-def failure_line(records: list[dict], thresholds: Thresholds = DEFAULT_THRESHOLDS) -> str:
+def failure_line(records: list, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> str:
     counts = failure_counts(records, thresholds)
     failed = sum(counts.values())
     parts = ", ".join(f"{m} {counts.get(m, 0)}" for m in FAILURE_MODES)

@@ -72,6 +72,7 @@ class GateResult:
     flipped: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)  # baselines written by this gate
     regenerated: list[str] = field(default_factory=list)
+    retraced: list[str] = field(default_factory=list)  # same outcome, another trajectory
     notes: list[str] = field(default_factory=list)  # e.g. the run's policy options differ from the baseline's
 
     @property
@@ -80,7 +81,8 @@ class GateResult:
 
     @property
     def failed(self) -> bool:
-        return bool(self.regressions or self.error_failures or self.missing or (self.settings.strict and self.flipped))
+        return bool(self.regressions or self.error_failures or self.missing or self.regenerated
+                    or (self.settings.strict and self.flipped))
 
     def lines(self) -> list[str]:
         s = self.settings
@@ -89,7 +91,7 @@ class GateResult:
                + (", strict" if s.strict else "")]
         out += [f"note: {m}" for m in self.notes]
         out += [f"  {c.text()}" for c in self.comparisons if c.task_id is None and not c.regressed]
-        out += [f"baseline regenerated: {m}" for m in self.regenerated]
+        out += [f"BASELINE REGENERATED (the run fails; review the diff, commit, rerun): {m}" for m in self.regenerated]
         out += [f"MISSING BASELINE: {m}" for m in self.missing]
         for c in self.regressions:
             out.append(f"REGRESSION {c.text()}")
@@ -100,6 +102,9 @@ class GateResult:
             label = "FLIPPED" if s.strict else "flipped (not gated without --strict)"
             out += [f"{label}: {len(self.flipped)} paired episodes: " + ", ".join(self.flipped[:12])
                     + (" ..." if len(self.flipped) > 12 else "")]
+        if self.retraced:
+            out.append(f"note: {len(self.retraced)} paired episodes kept their outcome on another trajectory: "
+                       + ", ".join(self.retraced[:6]) + (" ..." if len(self.retraced) > 6 else ""))
         out.append("gate: FAILED" if self.failed else "gate: passed")
         return out
 
@@ -113,21 +118,21 @@ class GateResult:
 
     def as_record(self) -> dict:
         return {"settings": asdict(self.settings), "failed": self.failed, "missing": self.missing,
-                "regenerated": self.regenerated, "notes": self.notes, "error_failures": self.error_failures, "flipped": self.flipped,
+                "regenerated": self.regenerated, "retraced": self.retraced, "notes": self.notes, "error_failures": self.error_failures, "flipped": self.flipped,
                 "comparisons": [{**asdict(c), "base": asdict(c.base), "run": asdict(c.run), "scope": c.scope}
                                 for c in self.comparisons]}
 
 
-def compare(base: list[dict], run: list[dict], settings: GateSettings) -> list[Comparison]:
+def compare(base: list, run: list, settings: GateSettings) -> list[Comparison]:
     """Every (mode, scope) comparison of ``run`` against ``base``, Holm-corrected together."""
     comparisons = []
-    for mode in sorted({r["mode"] for r in run} & {r["mode"] for r in base}):
-        b_mode = [r for r in base if r["mode"] == mode]
-        r_mode = [r for r in run if r["mode"] == mode]
-        suites = sorted({r["suite"] for r in r_mode})
+    for mode in sorted({r.mode for r in run} & {r.mode for r in base}):
+        b_mode = [r for r in base if r.mode == mode]
+        r_mode = [r for r in run if r.mode == mode]
+        suites = sorted({r.suite for r in r_mode})
         scopes = [(ALL, None)] if len(suites) > 1 else []
         scopes += [(s, None) for s in suites]
-        scopes += sorted({(r["suite"], r["task_id"]) for r in r_mode})
+        scopes += sorted({(r.suite, r.task_id) for r in r_mode})
         for suite, task in scopes:
             comparisons.append(_compare_scope(mode, suite, task, _in(b_mode, suite, task), _in(r_mode, suite, task)))
     comparisons = [c for c in comparisons if c.base.trials]
@@ -137,11 +142,11 @@ def compare(base: list[dict], run: list[dict], settings: GateSettings) -> list[C
     return comparisons
 
 
-def _in(records: list[dict], suite: str, task: int | None) -> list[dict]:
-    return [r for r in records if (suite == ALL or r["suite"] == suite) and (task is None or r["task_id"] == task)]
+def _in(records: list, suite: str, task: int | None) -> list:
+    return [r for r in records if (suite == ALL or r.suite == suite) and (task is None or r.task_id == task)]
 
 
-def _compare_scope(mode, suite, task, base: list[dict], run: list[dict]) -> Comparison:
+def _compare_scope(mode, suite, task, base: list, run: list) -> Comparison:
     b, r = outcomes(base, mode), outcomes(run, mode)
     if r and set(r) <= set(b):  # every run episode has its case in the baseline: paired
         p = pair(b, r)
@@ -151,20 +156,20 @@ def _compare_scope(mode, suite, task, base: list[dict], run: list[dict]) -> Comp
     return Comparison(mode, suite, task, "fisher", b_rate, r_rate, p=fisher_one_sided(b_rate, r_rate))
 
 
-def error_failures(run: list[dict], settings: GateSettings) -> list[str]:
+def error_failures(run: list, settings: GateSettings) -> list[str]:
     out = []
-    for suite in sorted({r["suite"] for r in run}):
-        rs = [r for r in run if r["suite"] == suite]
-        errors = sum(r.get("status", "ok") != "ok" for r in rs)
+    for suite in sorted({r.suite for r in run}):
+        rs = [r for r in run if r.suite == suite]
+        errors = sum(r.is_error for r in rs)  # a refusal is a failure, not an error
         if errors / len(rs) > settings.max_error_rate:
             out.append(f"{suite}: {errors}/{len(rs)} episodes ended in an error ({100 * errors / len(rs):.1f}% > "
                        f"{100 * settings.max_error_rate:.0f}%)")
     return out
 
 
-def flipped_episodes(base: list[dict], run: list[dict]) -> list[str]:
+def flipped_episodes(base: list, run: list) -> list[str]:
     out = []
-    for mode in sorted({r["mode"] for r in run}):
+    for mode in sorted({r.mode for r in run}):
         for (suite, task, init, seed), was, now in flips(outcomes(base, mode), outcomes(run, mode)):
             out.append(f"{suite} t{task:02d} i{init:02d} s{seed} [{mode}] {'success' if was else 'failure'}->"
                        f"{'success' if now else 'failure'}")
@@ -172,50 +177,66 @@ def flipped_episodes(base: list[dict], run: list[dict]) -> list[str]:
 
 
 def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: GateSettings = GateSettings(),
-             force_regen: bool = False) -> GateResult:
-    """Gate a recorded run (``reports/<run-id>``) against the recorded baselines of its configuration.
+             force_regen: bool = False, against: str | None = None) -> GateResult:
+    """Gate a recorded run (``reports/<run-id>``) against the recorded baselines of its configuration
+    (its config hash), or of the configuration ``against`` names.
 
     A configuration without a baseline gets one written from this run, and the gate fails, so
-    that a baseline is never created silently. ``force_regen`` overwrites the baselines instead
-    and reports what changed.
+    that a baseline is never created silently. ``force_regen`` overwrites the baselines instead,
+    reports what changed, and fails too: a regeneration is never a green run by accident.
     """
-    from bridgelang.core.record import read_run
+    from bridgelang.runner.store import read_run
 
     meta, run = read_run(run_dir)
     result = GateResult(settings, error_failures=error_failures(run, settings))
     base_all = []
-    for key in bl.keys_of_run(run, meta["config"]):
+    for key in bl.keys_of_run(run, meta):
         own = bl.baseline_path(baselines_dir, key)
         if force_regen:
-            result.regenerated.append(bl.regenerate(own, key, run, meta))
+            older = bl.predecessors(baselines_dir, key)
+            result.regenerated.append(bl.regenerate(own, key, run, meta, older[-1] if older else None))
             continue
-        path = bl.find_baseline(baselines_dir, key)
+        path = bl.find_baseline(baselines_dir, key, against)
         if path is None:
+            if against:
+                raise bl.BaselineError(f"no baseline of configuration {against} for {key.suite} with modes "
+                                       f"{'+'.join(key.modes)} in {Path(baselines_dir) / 'recorded'}")
             bl.regenerate(own, key, run, meta)
             result.missing.append(f"no baseline for {key.filename()}; wrote {own} from run {meta['run_id']} "
                                   "(review and commit it, then rerun)")
             continue
-        if path != own:
-            result.notes.append(f"{key.suite}: no baseline of its own for modes {'+'.join(key.modes)}; "
-                                f"compared with the same cases in {path.name}")
         doc = bl.read_baseline(path)
-        _check_protocol(path, doc, meta)
-        theirs, ours = doc["config"].get("policy_options", {}), meta["config"].get("policy_options", {})
-        if theirs != ours:
-            result.notes.append(f"{key.suite}: the run's policy options {ours} differ from the baseline's {theirs}")
+        if path.name != own.name:
+            result.notes.append(f"{key.suite}: compared with {path.name}" + _config_note(doc, meta, key))
         base_all += bl.baseline_records(doc)
     if base_all:
-        run_in_base = [r for r in run if r["suite"] in {b["suite"] for b in base_all}]
+        run_in_base = [r for r in run if r.suite in {b.suite for b in base_all}]
         result.comparisons = compare(base_all, run_in_base, settings)
         result.flipped = flipped_episodes(base_all, run_in_base)
+        result.retraced = retraced_episodes(base_all, run_in_base)
     return result
 
 
-def _check_protocol(path: Path, doc: dict, meta: dict) -> None:
-    want, have = doc["config"].get("protocol"), meta["config"]["protocol"]
-    if want != have:
-        raise bl.BaselineError(f"{path} was recorded under protocol {want!r}, the run used {have!r}: not comparable")
+def _config_note(doc: dict, meta: dict, key) -> str:
+    theirs = doc["config"].get("run") or {}
+    mine = meta.get("run_config") or {}
+    changed = [f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in sorted(set(theirs) | set(mine))
+               if theirs.get(k) != mine.get(k)]
+    if doc["config"].get("config_hash") == key.config_hash:
+        return f" (the same configuration; modes {'+'.join(doc['config']['modes'])})"
+    return f" (another configuration, {doc['config'].get('config_hash')}: " + ("; ".join(changed) or "differences not recorded") + ")"
 
+
+def retraced_episodes(base: list, run: list) -> list[str]:
+    """Paired episodes with the same outcome whose trajectory hash differs (a deterministic policy
+    on deterministic cases retraces every step: this should be empty)."""
+    theirs = {(r.mode, r.pair_key): r.trajectory_hash for r in base if r.trajectory_hash}
+    out = []
+    for r in run:
+        h = theirs.get((r.mode, r.pair_key))
+        if h and r.trajectory_hash and h != r.trajectory_hash:
+            out.append(r.case_id)
+    return sorted(out)
 
 
 def save_gate(result: GateResult, run_dir: Path) -> Path:

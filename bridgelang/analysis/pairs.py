@@ -14,27 +14,18 @@ from collections import defaultdict
 from dataclasses import dataclass
 
 from bridgelang.analysis.stats import Rate, mcnemar_exact
-from bridgelang.analysis.summary import modes_of, suites_of
+from bridgelang.core.case import mode_order, suite_order
 
 ALL = "all suites"
 
 
-def case_key(record: dict) -> tuple:
-    return (record["suite"], record["task_id"], record["init_state"], record["seed"])
+def success_rate(records: list) -> Rate:
+    return Rate(sum(r.succeeded for r in records), len(records))
 
 
-def succeeded(record: dict) -> bool:
-    """An episode that ended in an error counts as a failure."""
-    return bool(record["success"]) and record.get("status", "ok") == "ok"
-
-
-def success_rate(records: list[dict]) -> Rate:
-    return Rate(sum(succeeded(r) for r in records), len(records))
-
-
-def outcomes(records: list[dict], mode: str) -> dict[tuple, bool]:
+def outcomes(records: list, mode: str) -> dict[tuple, bool]:
     """Case -> success for one mode; a case played twice keeps its last record."""
-    return {case_key(r): succeeded(r) for r in records if r["mode"] == mode}
+    return {r.pair_key: r.succeeded for r in records if r.mode == mode}
 
 
 @dataclass(frozen=True)
@@ -85,10 +76,10 @@ class AsymmetryRow:
     paired: Paired
 
 
-def asymmetry(records: list[dict], reference_mode: str = "none") -> list[AsymmetryRow]:
+def asymmetry(records: list, reference_mode: str = "none") -> list[AsymmetryRow]:
     """Every other mode against ``reference_mode`` on identical cases, per suite and over all."""
-    modes = [m for m in modes_of(records) if m != reference_mode]
-    suites = suites_of(records)
+    modes = [m for m in mode_order({r.mode for r in records}) if m != reference_mode]
+    suites = suite_order({r.suite for r in records})
     ref = outcomes(records, reference_mode)
     rows = []
     for mode in modes:

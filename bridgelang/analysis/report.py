@@ -21,7 +21,7 @@ from tabulate import tabulate
 from bridgelang.analysis import baselines as bl
 from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS, FAILURE_MODES, failure_counts
 from bridgelang.analysis.pairs import ALL, asymmetry, ratio_text, success_rate
-from bridgelang.core.record import read_run
+from bridgelang.runner.store import read_run
 from bridgelang.analysis.summary import modes_of, suites_of
 
 LAYOUTS = {  # table -> (title, our modes in row order)
@@ -61,10 +61,10 @@ def paper_table(key: str, records: list[dict], published: dict, planners: list[s
     suites = suites_of(records)
     if key == "T4":
         title, rows_by = "Planner variants (mode cleaned)", [("planner", p) for p in planners or []]
-        chosen = [r for r in records if r["mode"] == "cleaned"]
+        chosen = [r for r in records if r.mode == "cleaned"]
     else:
         title, modes = LAYOUTS[key]
-        rows_by = [("mode", m) for m in modes if any(r["mode"] == m for r in records)]
+        rows_by = [("mode", m) for m in modes if any(r.mode == m for r in records)]
         chosen = records
     if not rows_by:
         return None
@@ -74,8 +74,8 @@ def paper_table(key: str, records: list[dict], published: dict, planners: list[s
                + [f"published: {s}" for s in paper_suites] + ["published: avg of 4 suites"])
     rows = []
     for field_name, value in rows_by:
-        mine = [r for r in chosen if r[field_name] == value]
-        row = [value] + [_cell([r for r in mine if r["suite"] == s]) for s in suites] + ([_cell(mine)] if pooled else [])
+        mine = [r for r in chosen if getattr(r, field_name) == value]
+        row = [value] + [_cell([r for r in mine if r.suite == s]) for s in suites] + ([_cell(mine)] if pooled else [])
         paper_row = bl.published_row(published, key, field_name, value)
         if paper_row:
             row += [f"{paper_row['rates'][published['suites'].index(s)]:.1f}%" for s in paper_suites]
@@ -106,7 +106,7 @@ def failure_table(records: list[dict]) -> Table:
     suites = suites_of(records)
     for suite in suites + ([ALL] if len(suites) > 1 else []):
         for mode in modes_of(records):
-            rs = [r for r in records if r["mode"] == mode and (suite == ALL or r["suite"] == suite)]
+            rs = [r for r in records if r.mode == mode and (suite == ALL or r.suite == suite)]
             if not rs:
                 continue
             counts = failure_counts(rs)
@@ -118,12 +118,12 @@ def failure_table(records: list[dict]) -> Table:
 
 def per_task_table(records: list[dict]) -> Table:
     rows = []
-    tasks = sorted({(r["suite"], r["task_id"]) for r in records}, key=lambda k: (suites_of(records).index(k[0]), k[1]))
+    tasks = sorted({(r.suite, r.task_id) for r in records}, key=lambda k: (suites_of(records).index(k[0]), k[1]))
     modes = modes_of(records)
-    language = {(r["suite"], r["task_id"]): r["task"] for r in records}
+    language = {(r.suite, r.task_id): r.task for r in records}
     for suite, task in tasks:
-        rs = [r for r in records if (r["suite"], r["task_id"]) == (suite, task)]
-        rows.append([suite, f"t{task:02d}"] + [_cell([r for r in rs if r["mode"] == m]) for m in modes] + [language[(suite, task)]])
+        rs = [r for r in records if (r.suite, r.task_id) == (suite, task)]
+        rows.append([suite, f"t{task:02d}"] + [_cell([r for r in rs if r.mode == m]) for m in modes] + [language[(suite, task)]])
     return Table("P", "Per task", ["suite", "task", *modes, "instruction"], rows)
 
 
@@ -133,7 +133,7 @@ def gate_lines(run_dir: Path) -> list[str] | None:
 
 
 def build_tables(records: list[dict], published: dict) -> list[Table]:
-    planners = sorted({r["planner"] for r in records})
+    planners = sorted({r.planner for r in records})
     tables = [paper_table(k, records, published) for k in ("T1", "T2", "T3")]
     if len(planners) > 1:
         tables.append(paper_table("T4", records, published, planners))
@@ -149,7 +149,7 @@ def load_runs(run_dirs: list[Path], suites: list[str] | None = None) -> tuple[li
         records += run
         metas.append(meta or {"run_id": Path(run_dir).name})
     if suites:
-        records = [r for r in records if r["suite"] in suites]
+        records = [r for r in records if r.suite in suites]
     if not records:
         raise ValueError(f"no episodes in {', '.join(map(str, run_dirs))}" + (f" for suites {suites}" if suites else ""))
     return records, metas
@@ -179,7 +179,7 @@ def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_di
 
 
 def _meta_block(metas: list[dict], records: list[dict]) -> str:
-    versions = sorted({json.dumps(r["versions"], sort_keys=True) for r in records})
+    versions = sorted({json.dumps(r.versions, sort_keys=True) for r in records})
     keys = ("run_id", "commit", "config", "failure_mode_thresholds", "args")
     return json.dumps({"runs": [{k: m.get(k) for k in keys} for m in metas],
                        "versions": [json.loads(v) for v in versions]}, indent=2, default=str)

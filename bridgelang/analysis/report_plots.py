@@ -36,7 +36,7 @@ def _suite_bars(plt, records, suites, modes, path: Path) -> Path:
     for i, mode in enumerate(modes):
         xs, ys, err = [], [], [[], []]
         for j, suite in enumerate(suites):
-            rs = [r for r in records if r["suite"] == suite and r["mode"] == mode]
+            rs = [r for r in records if r.suite == suite and r.mode == mode]
             if not rs:
                 continue
             rate = success_rate(rs)
@@ -78,7 +78,7 @@ def _failure_bars(plt, records, modes, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(modes)), 3.5))
     bottom = [0] * len(modes)
     for fm in FAILURE_MODES:
-        counts = [failure_counts([r for r in records if r["mode"] == m]).get(fm, 0) for m in modes]
+        counts = [failure_counts([r for r in records if r.mode == m]).get(fm, 0) for m in modes]
         ax.bar(modes, counts, bottom=bottom, label=fm)
         bottom = [b + c for b, c in zip(bottom, counts)]
     ax.set_ylabel("failed episodes")

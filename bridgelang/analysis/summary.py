@@ -7,68 +7,64 @@ from collections import defaultdict
 from tabulate import tabulate
 
 from bridgelang.analysis.stats import Rate
+from bridgelang.core.case import mode_order, suite_order
 
 
-def suites_of(records: list[dict]) -> list[str]:
+def suites_of(records) -> list[str]:
     """The suites present, in the paper's order (spatial, object, goal, 10), others after."""
-    from bridgelang.envs.suites import MAIN_SUITES
-
-    present = {r["suite"] for r in records}
-    return [s for s in MAIN_SUITES if s in present] + sorted(present - set(MAIN_SUITES))
+    return suite_order({r.suite for r in records})
 
 
-def modes_of(records: list[dict]) -> list[str]:
-    """The modes present, in fuse.MODES order (none first)."""
-    from bridgelang.text.fuse import MODES
-
-    present = {r["mode"] for r in records}
-    return [m for m in MODES if m in present] + sorted(present - set(MODES))
+def modes_of(records) -> list[str]:
+    """The modes present, in the tables' order (none first)."""
+    return mode_order({r.mode for r in records})
 
 
-def rates_by(records: list[dict], keys: tuple[str, ...]) -> dict[tuple, Rate]:
+def rates_by(records: list, keys: tuple[str, ...]) -> dict[tuple, Rate]:
     wins, trials = defaultdict(int), defaultdict(int)
     for r in records:
-        k = tuple(r[key] for key in keys)
+        k = tuple(getattr(r, key) for key in keys)
         trials[k] += 1
-        wins[k] += bool(r["success"])
+        wins[k] += r.succeeded
     return {k: Rate(wins[k], trials[k]) for k in sorted(trials)}
 
 
-def suite_mode_table(records: list[dict]) -> str:
+def suite_mode_table(records: list) -> str:
     rows = []
-    errors = defaultdict(int)
+    errors, refused = defaultdict(int), defaultdict(int)
     for r in records:
-        errors[(r["suite"], r["mode"])] += r["status"] != "ok"
+        errors[(r.suite, r.mode)] += r.is_error
+        refused[(r.suite, r.mode)] += r.is_refused
     rates = rates_by(records, ("suite", "mode"))
     suites, modes = suites_of(records), modes_of(records)
     for (suite, mode), rate in sorted(rates.items(), key=lambda kv: (suites.index(kv[0][0]), modes.index(kv[0][1]))):
         lo, hi = rate.interval
         rows.append([suite, mode, f"{rate.successes}/{rate.trials}", f"{100 * rate.value:.1f}%",
-                     f"[{100 * lo:.1f}, {100 * hi:.1f}]", errors[(suite, mode)]])
-    return tabulate(rows, headers=["suite", "mode", "successes/trials", "rate", "95% Wilson", "errors"])
+                     f"[{100 * lo:.1f}, {100 * hi:.1f}]", errors[(suite, mode)], refused[(suite, mode)]])
+    return tabulate(rows, headers=["suite", "mode", "successes/trials", "rate", "95% Wilson", "errors", "refused"])
 
 
-def labels(records: list[dict]) -> str:
+def labels(records: list) -> str:
     """Who produced these numbers, so a reference policy is never read as a VLA."""
-    pairs = sorted({(r["policy"], r["policy_kind"], r["planner"], r["planner_kind"]) for r in records})
+    pairs = sorted({(r.policy, r.policy_kind, r.planner, r.planner_kind) for r in records})
     return "; ".join(f"policy {p} ({pk} policy, not a VLA)" if pk == "reference" else f"policy {p} ({pk})"
                      for p, pk, _, _ in pairs) + "; " + "; ".join(f"planner {q} ({qk})" for _, _, q, qk in pairs)
 
 
-def timing_line(records: list[dict]) -> str:
+def timing_line(records: list) -> str:
     n = max(len(records), 1)
-    wall = sum(r["wall_s"] for r in records)
-    return (f"{len(records)} episodes, {wall:.0f} s in episodes: policy {sum(r['policy_s'] for r in records) / n:.2f} s, "
-            f"simulator {sum(r['sim_s'] for r in records) / n:.2f} s, planner {sum(r['plan_s'] for r in records) / n:.2f} s"
+    wall = sum(r.wall_s for r in records)
+    return (f"{len(records)} episodes, {wall:.0f} s in episodes: policy {sum(r.policy_s for r in records) / n:.2f} s, "
+            f"simulator {sum(r.sim_s for r in records) / n:.2f} s, planner {sum(r.plan_s for r in records) / n:.2f} s"
             " per episode")
 
 
-def per_task_rows(records: list[dict]) -> list[dict]:
+def per_task_rows(records: list) -> list:
     """One row per (suite, task, mode): successes / trials, rate, interval, errors, language."""
-    language = {(r["suite"], r["task_id"]): r["task"] for r in records}
+    language = {(r.suite, r.task_id): r.task for r in records}
     errors = defaultdict(int)
     for r in records:
-        errors[(r["suite"], r["task_id"], r["mode"])] += r["status"] != "ok"
+        errors[(r.suite, r.task_id, r.mode)] += r.is_error
     rows = []
     for (suite, task_id, mode), rate in rates_by(records, ("suite", "task_id", "mode")).items():
         lo, hi = rate.interval
@@ -78,33 +74,33 @@ def per_task_rows(records: list[dict]) -> list[dict]:
     return rows
 
 
-def per_task_markdown(records: list[dict]) -> str:
-    rows = [[r["suite"], f"t{r['task_id']:02d}", r["mode"], f"{r['successes']}/{r['trials']}",
-             f"{100 * r['rate']:.0f}%", r["errors"], r["task"]] for r in per_task_rows(records)]
+def per_task_markdown(records: list) -> str:
+    rows = [[row["suite"], f"t{row['task_id']:02d}", row["mode"], f"{row['successes']}/{row['trials']}",
+             f"{100 * row['rate']:.0f}%", row["errors"], row["task"]] for row in per_task_rows(records)]
     return tabulate(rows, headers=["suite", "task", "mode", "successes/trials", "rate", "errors", "instruction"],
                     tablefmt="github")
 
 
-def planner_line(records: list[dict]) -> str | None:
+def planner_line(records: list) -> str | None:
     """Planner calls made vs. served from the cache, plan statuses, and the plan's share of time."""
-    planned = [r for r in records if r.get("plan_status") is not None]
+    planned = [r for r in records if r.plan_status is not None]
     if not planned:
         return None
     statuses = defaultdict(int)
     for r in planned:
-        statuses[r["plan_status"]] += 1
-    fallback = sum(1 for r in planned if r.get("plan_fallback"))
-    made = [r for r in planned if not r.get("plan_cached")]
+        statuses[r.plan_status] += 1
+    fallback = sum(1 for r in planned if r.plan_fallback)
+    made = [r for r in planned if not r.plan_cached]
     calls = len(made)
-    latency = sum(r["plan_s"] for r in made) / calls if calls else 0.0
-    share = sum(r["plan_s"] for r in planned) / max(sum(r["wall_s"] for r in planned), 1e-9)
+    latency = sum(r.plan_s for r in made) / calls if calls else 0.0
+    share = sum(r.plan_s for r in planned) / max(sum(r.wall_s for r in planned), 1e-9)
     status_text = ", ".join(f"{k} {v}" for k, v in sorted(statuses.items()))
     return (f"planner: {calls} calls made, {len(planned) - calls} plans from the cache; plan status: {status_text}; "
             f"{fallback} fell back to the task alone; plan latency {latency:.3f} s per call made, "
             f"{100 * share:.1f}% of planned episodes' time")
 
 
-def asymmetry_lines(records: list[dict]) -> list[str]:
+def asymmetry_lines(records: list) -> list[str]:
     """The asymmetry check's short form: per mode and suite, fixes, breaks, ratio and McNemar p."""
     from bridgelang.analysis.pairs import asymmetry, ratio_text
 
@@ -118,7 +114,7 @@ def asymmetry_lines(records: list[dict]) -> list[str]:
                                     "McNemar p (exact, two-sided)"])]
 
 
-def short_form(records: list[dict]) -> list[str]:
+def short_form(records: list) -> list[str]:
     """What the terminal shows after a run: who, rates, asymmetry, failure modes, timing, plans."""
     from bridgelang.analysis.failure_modes import failure_line
 

@@ -1,60 +1,82 @@
-"""The benchmark's configuration: which cases to play, with what, under which protocol.
+"""What a run is: the backends and protocol that play it (``RunConfig``, hashed) and the cases
+it plays (``BenchConfig``).
 
-It checks itself on construction so that an unknown suite, mode, policy or planner fails at
-collection with the list of valid names, before any simulator starts.
+Both check themselves on construction, so an unknown suite, mode, policy or planner fails at
+collection with the list of valid names, before any simulator starts. The config hash names
+exactly what makes two runs' episodes comparable: policy and its options, planner and its
+options, the protocol (seeding rule included) and the simulator packages' versions. Resuming,
+merging and baselines are keyed by it.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import asdict, dataclass, field
 
+from bridgelang.core.case import MAIN_SUITES, Case
+from bridgelang.core.record import SIMULATOR_PACKAGES, versions
 from bridgelang.envs.protocol import get_protocol
-from bridgelang.envs.suites import MAIN_SUITES, N_INIT_STATES, check_suite
-from bridgelang.text.fuse import PLAN_MODES, check_modes
+from bridgelang.envs.suites import N_INIT_STATES, check_suite
 from bridgelang.planners import PLANNERS
 from bridgelang.policies import POLICIES
+from bridgelang.text.fuse import PLAN_MODES, check_modes
 
 DEFAULT_SEED = 7  # the OpenVLA protocol's seed
 DEFAULT_EPISODES = 5
 
 
+def simulator_versions() -> dict[str, str]:
+    v = versions()
+    return {k: v[k] for k in SIMULATOR_PACKAGES}
+
+
 @dataclass(frozen=True)
-class Case:
-    suite: str
-    task_id: int
-    init_state: int
-    seed: int
-    mode: str
+class RunConfig:
+    """Who plays the episodes and under which rules; ``hash`` identifies it."""
+
+    policy: str = "scripted"
+    planner: str = "scene"
+    protocol: str = "openvla"
+    policy_options: dict = field(default_factory=dict)  # e.g. {"disabled_skills": "push"} (scripted)
+    planner_options: dict = field(default_factory=dict)  # e.g. {"model_path": ...} (hf)
+    simulator: dict = field(default_factory=simulator_versions)
+
+    def __post_init__(self):
+        POLICIES.check(self.policy)
+        PLANNERS.check(self.planner)
+        get_protocol(self.protocol)
+
+    def as_record(self) -> dict:
+        return {**asdict(self), "protocol_rules": get_protocol(self.protocol).as_record()}
 
     @property
-    def id(self) -> str:
-        return f"{self.suite}-t{self.task_id:02d}-i{self.init_state:02d}-s{self.seed}-{self.mode}"
+    def hash(self) -> str:
+        text = json.dumps(self.as_record(), sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
 
-    @property
-    def task_key(self) -> str:
-        return f"{self.suite}-t{self.task_id:02d}"
+    def differences(self, other: dict) -> list[str]:
+        """What differs from another run's recorded ``as_record()``, one line per field."""
+        mine = self.as_record()
+        return [f"{k}: {other.get(k)!r} -> {mine.get(k)!r}" for k in sorted(set(mine) | set(other))
+                if mine.get(k) != other.get(k)]
 
 
 @dataclass(frozen=True)
 class BenchConfig:
+    """The cases a run plays, and the RunConfig that plays them."""
+
     suites: tuple[str, ...] = MAIN_SUITES
     modes: tuple[str, ...] = ("none", "cleaned")
     init_states: tuple[int, ...] = tuple(range(DEFAULT_EPISODES))
     seeds: tuple[int, ...] = (DEFAULT_SEED,)
-    policy: str = "scripted"
-    planner: str = "scene"
-    protocol: str = "openvla"
-    planner_options: dict = field(default_factory=dict)  # e.g. {"model_path": ...} for hf
-    policy_options: dict = field(default_factory=dict)  # e.g. {"disabled_skills": "push"} (scripted)
+    run: RunConfig = field(default_factory=RunConfig)
 
     def __post_init__(self):
         for suite in self.suites:
             check_suite(suite)
-        POLICIES.check(self.policy)
-        PLANNERS.check(self.planner)
-        get_protocol(self.protocol)
         planless = [m for m in self.modes if m in PLAN_MODES]
-        if self.planner == "none" and planless:
+        if self.run.planner == "none" and planless:
             raise ValueError(
                 f"fusion modes {', '.join(planless)} need a plan, and --planner none makes none; "
                 f"use --modes none or a planner (available: {', '.join(PLANNERS.names())})"
@@ -65,6 +87,19 @@ class BenchConfig:
         if not self.seeds:
             raise ValueError("at least one seed is needed")
 
+    # the run's backends, read through the config for brevity
+    @property
+    def policy(self) -> str:
+        return self.run.policy
+
+    @property
+    def planner(self) -> str:
+        return self.run.planner
+
+    @property
+    def protocol(self) -> str:
+        return self.run.protocol
+
     @classmethod
     def from_options(cls, *, suites, modes, episodes, init_states, seeds, policy, planner, protocol,
                      planner_options=None, policy_options=None):
@@ -74,17 +109,10 @@ class BenchConfig:
             if episodes < 1 or episodes > N_INIT_STATES:
                 raise ValueError(f"--episodes must be 1..{N_INIT_STATES}, got {episodes}")
             states = tuple(range(episodes))
-        return cls(
-            suites=tuple(s.strip() for s in suites.split(",") if s.strip()),
-            modes=check_modes(modes),
-            init_states=states,
-            seeds=tuple(_ints(seeds, "--seeds")),
-            policy=policy,
-            planner=planner,
-            protocol=protocol,
-            planner_options=dict(planner_options or {}),
-            policy_options=dict(policy_options or {}),
-        )
+        run = RunConfig(policy=policy, planner=planner, protocol=protocol,
+                        policy_options=dict(policy_options or {}), planner_options=dict(planner_options or {}))
+        return cls(suites=tuple(s.strip() for s in suites.split(",") if s.strip()), modes=check_modes(modes),
+                   init_states=states, seeds=tuple(_ints(seeds, "--seeds")), run=run)
 
     def cases(self, n_tasks) -> list[Case]:
         """Every case, grouped by task so a worker's env is reused across a task's episodes."""
@@ -98,7 +126,12 @@ class BenchConfig:
         ]
 
     def as_record(self) -> dict:
-        return asdict(self)
+        """run.json's ``config``: the case selection with the run's fields beside it (flat, as
+        baselines and reports read it)."""
+        run = self.run.as_record()
+        return {"suites": list(self.suites), "modes": list(self.modes), "init_states": list(self.init_states),
+                "seeds": list(self.seeds), **{k: run[k] for k in ("policy", "planner", "protocol", "policy_options",
+                                                                  "planner_options")}}
 
 
 def _ints(text: str, option: str) -> list[int]:
@@ -108,7 +141,7 @@ def _ints(text: str, option: str) -> list[int]:
         raise ValueError(f"{option} takes comma-separated integers, got {text!r}") from None
 
 
-def planner_options(pairs: list[str], option: str = "--planner-option") -> dict:
+def key_values(pairs: list[str], option: str = "--planner-option") -> dict:
     """``["model_path=/m", "dtype=bfloat16"]`` -> {"model_path": "/m", "dtype": "bfloat16"}."""
     out = {}
     for pair in pairs:

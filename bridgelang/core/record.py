@@ -1,23 +1,24 @@
-"""Episode records and the per-run JSONL file they are appended to.
+"""The episode record: written by the runner, read back by every command, typed both ways.
 
-One JSON object per episode in ``reports/<run-id>/episodes.jsonl``. Workers append whole
-lines under an exclusive lock, so two xdist workers can share one file.
+It is the one definition of an episode's outcome: ``succeeded`` (the environment's success and
+no error), ``is_error`` (the harness or a backend broke; counted by the error-rate gate) and
+``is_refused`` (the policy declined the instruction: a failure, not an error).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import fcntl
+import functools
 import json
 import os
 import platform
-import secrets
-import time
 from dataclasses import dataclass, field
 from importlib import metadata
-from pathlib import Path
 
 import bridgelang
+from bridgelang.core.case import Case
+
+STATUSES = ("ok", "error", "refused")
 
 # Packages whose versions go into every record ("name in the record": "distribution").
 VERSIONED = {
@@ -27,43 +28,55 @@ VERSIONED = {
     "bddl": "bddl",
     "numpy": "numpy",
 }
+SIMULATOR_PACKAGES = ("mujoco", "robosuite", "libero", "bddl")  # part of a run's config hash
 
 
-def versions() -> dict[str, str]:
+@functools.cache
+def _versions() -> tuple[tuple[str, str], ...]:
     out = {"bridgelang": bridgelang.__version__, "python": platform.python_version()}
     for key, dist in VERSIONED.items():
         try:
             out[key] = metadata.version(dist)
         except metadata.PackageNotFoundError:
             out[key] = "not installed"
-    return out
+    return tuple(out.items())
+
+
+def versions() -> dict[str, str]:
+    return dict(_versions())
 
 
 @dataclass
 class EpisodeRecord:
-    """One played episode. Later issues add fields; none removes one."""
+    """One played episode. Fields are only ever added."""
 
-    run_id: str
+    # the case
     suite: str
     task_id: int
-    task: str  # the task's own language
     init_state: int
     seed: int
     mode: str
-    policy: str
-    policy_kind: str  # "reference" for the scripted policy: never presented as a VLA
-    planner: str
-    planner_kind: str
-    instruction: str  # exactly what the policy received
-    protocol: str
-    max_steps: int
-    success: bool = False
+    case_id: str = ""  # Case.id; filled in from the five fields above
+    run_id: str = ""
+    config_hash: str = ""  # RunConfig.hash: which policy, planner, protocol and simulator played it
+    scene_seed: int | None = None  # what the reset was seeded with (core.case.scene_seed)
+    # who played it and what it was told
+    task: str = ""  # the task's own language
+    instruction: str = ""  # exactly what the policy received
+    policy: str = ""
+    policy_kind: str = ""  # "reference" for the scripted policy: never presented as a VLA
+    planner: str = ""
+    planner_kind: str = ""
+    protocol: str = ""
+    max_steps: int = 0
+    # the outcome
+    success: bool = False  # the environment's own check_success
     steps: int = 0
     first_success_step: int | None = None
-    status: str = "ok"  # "ok" or "error"
-    error: str | None = None
-    plan_s: float = 0.0
-    # the plan (issue 4): None when the mode needs none
+    status: str = "ok"  # one of STATUSES
+    error: str | None = None  # the reason, for "error" and "refused"
+    trajectory_hash: str | None = None  # sha256 of the actions and the final simulator state
+    # the plan: None when the mode needs none
     plan_status: str | None = None  # "ok", "degenerate" or "error"
     plan_raw: str | None = None
     plan_cleaned: str | None = None
@@ -71,75 +84,62 @@ class EpisodeRecord:
     plan_cached: bool | None = None
     plan_error: str | None = None
     plan_fallback: bool = False  # the plan was unusable: the policy got the task alone
-    # features of the trajectory's tail for the failure-mode labels (bridgelang.analysis.failure_modes)
+    # features of the trajectory's tail for the failure-mode labels (analysis.failure_modes)
     trajectory: dict | None = None
+    plan_s: float = 0.0
     policy_s: float = 0.0
     sim_s: float = 0.0
     wall_s: float = 0.0
-    versions: dict = field(default_factory=versions)
+    versions: dict = field(default_factory=dict)
     started_at: str = ""
     worker: str = field(default_factory=lambda: os.environ.get("PYTEST_XDIST_WORKER", "main"))
+    video: str | None = None  # set when read back, from the run's videos index (runner.replay)
+
+    def __post_init__(self):
+        if self.status not in STATUSES:
+            raise ValueError(f"episode status {self.status!r}: expected one of {', '.join(STATUSES)}")
+        self.case_id = self.case_id or self.case.id
 
     @property
-    def case_key(self) -> tuple:
-        """What pairs episodes across arms: the same task, init state and seed."""
-        return (self.suite, self.task_id, self.init_state, self.seed)
+    def case(self) -> Case:
+        return Case(self.suite, self.task_id, self.init_state, self.seed, self.mode)
+
+    @property
+    def pair_key(self) -> tuple[str, int, int, int]:
+        return self.case.pair_key
+
+    @property
+    def succeeded(self) -> bool:
+        """Success as every table counts it: an episode that ended in an error is a failure."""
+        return bool(self.success) and self.status == "ok"
+
+    @property
+    def is_error(self) -> bool:
+        return self.status == "error"
+
+    @property
+    def is_refused(self) -> bool:
+        return self.status == "refused"
+
+    @property
+    def outcome(self) -> tuple[bool, str]:
+        """What must agree when the same case is recorded twice (merge, replay)."""
+        return (self.succeeded, self.status)
+
+    def to_dict(self) -> dict:
+        out = dataclasses.asdict(self)
+        out.pop("video")  # a link added when read, not part of what was recorded
+        return out
 
     def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "EpisodeRecord":
+        unknown = set(data) - _FIELDS
+        if unknown:
+            raise ValueError(f"episode record with unknown fields {sorted(unknown)}; expected fields of EpisodeRecord")
+        return cls(**data)
 
 
-def git_commit() -> str | None:
-    """The checkout's commit, with "+dirty" when tracked files have uncommitted changes."""
-    import subprocess
-
-    root = Path(__file__).resolve().parents[1]
-    try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    if head.returncode != 0:
-        return None
-    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
-
-
-def new_run_id() -> str:
-    return time.strftime("%Y%m%d-%H%M%S") + "-" + secrets.token_hex(3)
-
-
-def append_jsonl(path: Path, line: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a", encoding="utf-8") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            fh.write(line.rstrip("\n") + "\n")
-            fh.flush()
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
-def read_run(run_dir: Path, *, need_meta: bool = True) -> tuple[dict | None, list[dict]]:
-    """A run directory's run.json (None when absent and not needed) and its records."""
-    run_dir = Path(run_dir)
-    meta_path, records_path = run_dir / "run.json", run_dir / "episodes.jsonl"
-    for path in (records_path, meta_path) if need_meta else (records_path,):
-        if not path.exists():
-            raise FileNotFoundError(f"{path} not found: expected a run directory written by `pytest bench` (reports/<run-id>)")
-    meta = json.loads(meta_path.read_text()) if meta_path.exists() else None
-    return meta, read_records(records_path)
-
-
-def read_records(path: Path) -> list[dict]:
-    """Read a run's records; a torn or corrupt line is an error that names the line."""
-    out = []
-    with open(path, encoding="utf-8") as fh:
-        for n, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError as exc:
-                raise ValueError(f"{path}:{n}: not a JSON record ({exc.msg})") from exc
-    return out
+_FIELDS = {f.name for f in dataclasses.fields(EpisodeRecord)}

@@ -1,5 +1,14 @@
 """One LIBERO env for one task, reused across that task's episodes.
 
+Every reset is seeded from the case (``reset(init_state, scene_seed)``): LIBERO samples the
+fixtures' placement (stove, cabinet, microwave; ~1 cm) from the global random state at every
+reset, and ``set_init_state`` restores only the simulator state, not those model positions. A
+second carry-over is LIBERO's own: each hard reset appends another open/close/turn-on sampler to
+``object_property_initializers`` without clearing the list, so every reset draws one random
+number more than the one before (libero_10 t09's microwave moved 4 mm after three resets). The
+list is cut back to its length at construction before every reset, which makes every reset draw
+exactly what a freshly built env's first reset draws.
+
 Cameras are built only when the policy or the planner needs images: without them an env steps
 roughly 15x faster on a CPU. With cameras the protocol's agentview + wrist views are rendered at
 256x256 and rotated 180 degrees (MuJoCo renders upside down). ``set_cameras(False)`` stops the
@@ -8,10 +17,12 @@ rendering until the next reset: a planner needs only the first frame.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import hashlib
+import random
 
 import numpy as np
 
+from bridgelang.core.observation import Observation
 from bridgelang.envs import runtime
 from bridgelang.envs.scene import SceneView
 from bridgelang.envs.suites import TaskSpec, init_states
@@ -19,31 +30,27 @@ from bridgelang.envs.suites import TaskSpec, init_states
 CAMERAS = ("agentview", "robot0_eye_in_hand")
 
 
-@dataclass
-class Observation:
-    """What a policy sees at one step. ``scene`` is set only for privileged policies."""
-
-    instruction: str
-    eef_pos: np.ndarray
-    eef_quat: np.ndarray
-    gripper_qpos: np.ndarray
-    images: dict[str, np.ndarray]
-    scene: SceneView | None = None
-    raw: dict | None = None
+def seed_global_random(seed: int) -> None:
+    """LIBERO and robosuite draw from numpy's and Python's global generators."""
+    np.random.seed(seed % 2**32)
+    random.seed(seed)
 
 
 class LiberoEnv:
-    def __init__(self, task: TaskSpec, *, cameras: bool, camera_size: int = 256, env_seed: int = 0):
+    def __init__(self, task: TaskSpec, *, cameras: bool, camera_size: int = 256, env_seed: int = 0,
+                 camera_names: tuple[str, ...] = CAMERAS):
         runtime.prepare()
         from libero.libero.envs.env_wrapper import ControlEnv
 
         self.task = task
         self.cameras = cameras
+        self.camera_names = tuple(camera_names) if cameras else ()
         kwargs = dict(bddl_file_name=task.bddl_path, has_offscreen_renderer=cameras, use_camera_obs=cameras)
         if cameras:
-            kwargs.update(camera_heights=camera_size, camera_widths=camera_size, camera_names=list(CAMERAS))
+            kwargs.update(camera_heights=camera_size, camera_widths=camera_size, camera_names=list(self.camera_names))
         self._env = ControlEnv(**kwargs)
         self._env.seed(env_seed)
+        self._n_property_samplers = len(self._env.env.object_property_initializers)
         self._init_states = init_states(task.suite, task.task_id)
         self._scene: SceneView | None = None
         self._raw: dict = {}
@@ -53,34 +60,38 @@ class LiberoEnv:
     def n_init_states(self) -> int:
         return len(self._init_states)
 
-    def reset(self, init_state: int) -> dict:
+    def reset(self, init_state: int, scene_seed: int) -> None:
         if not 0 <= init_state < self.n_init_states:
             raise ValueError(
                 f"init state {init_state} out of range for {self.task.key}: expected 0..{self.n_init_states - 1}"
             )
         self.set_cameras(True)  # robosuite keeps an observable's enabled flag across resets
+        del self._env.env.object_property_initializers[self._n_property_samplers:]
+        seed_global_random(scene_seed)
         self._env.reset()
         self._raw = self._env.set_init_state(self._init_states[init_state])
         self._scene = SceneView(self._env)  # hard resets rebuild the model: ids may change
-        return self._raw
 
     def set_cameras(self, on: bool) -> None:
         """Render the cameras at every step (on) or not at all (off) until the next reset."""
         if not self.cameras or on == self._rendering:
             return
-        for name in CAMERAS:
+        for name in self.camera_names:
             self._env.env.modify_observable(f"{name}_image", "enabled", on)
         self._rendering = on
 
-    def step(self, action) -> dict:
+    def step(self, action) -> None:
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (7,) or not np.all(np.isfinite(action)):
             raise ValueError(f"action must be 7 finite numbers, got {action!r}")
         self._raw, _reward, _done, _info = self._env.step(np.clip(action, -1.0, 1.0))
-        return self._raw
 
     def success(self) -> bool:
         return bool(self._env.check_success())
+
+    def state_digest(self) -> bytes:
+        """The full simulator state (time, qpos, qvel), for the trajectory hash."""
+        return hashlib.sha256(np.asarray(self._env.env.sim.get_state().flatten(), dtype=np.float64).tobytes()).digest()
 
     @property
     def scene(self) -> SceneView:
@@ -89,18 +100,19 @@ class LiberoEnv:
         return self._scene
 
     def observation(self, instruction: str, *, privileged: bool) -> Observation:
+        """Images and proprioception; the privileged scene only when asked for. robosuite's own
+        observation dict (object poses under ``<name>_pos``) never leaves the env."""
         raw = self._raw
         images = {}
         if self.cameras and self._rendering:
-            images = {name: raw[f"{name}_image"][::-1, ::-1].copy() for name in CAMERAS if f"{name}_image" in raw}
+            images = {name: raw[f"{name}_image"][::-1, ::-1].copy() for name in self.camera_names if f"{name}_image" in raw}
         return Observation(
             instruction=instruction,
-            eef_pos=np.asarray(raw["robot0_eef_pos"]),
-            eef_quat=np.asarray(raw["robot0_eef_quat"]),
-            gripper_qpos=np.asarray(raw["robot0_gripper_qpos"]),
+            eef_pos=np.array(raw["robot0_eef_pos"], dtype=np.float64),
+            eef_quat=np.array(raw["robot0_eef_quat"], dtype=np.float64),
+            gripper_qpos=np.array(raw["robot0_gripper_qpos"], dtype=np.float64),
             images=images,
             scene=self._scene if privileged else None,
-            raw=raw,
         )
 
     def close(self) -> None:

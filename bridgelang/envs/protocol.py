@@ -4,6 +4,12 @@ The OpenVLA protocol (openvla/openvla experiments/robot/libero/run_libero_eval.p
 default: 10 settle steps of ``[0,0,0,0,0,0,-1]`` after ``set_init_state``, then at most
 ``max_steps`` policy steps. LeRobot uses 280 steps for libero_spatial; it is selectable by name
 so that a result always says which one it used.
+
+Seeding (``seeding = "per-case"``) is this project's, not OpenVLA's: OpenVLA seeds once per
+task and resets its env 50 times in order, so LIBERO's fixture placement (sampled from the
+global random state at every reset) depends on how many resets came before. Here every reset
+is seeded from the case (suite, task, init state, seed; ``core.case.scene_seed``), so a case
+shows the same scene whatever ran before it, on any worker.
 """
 
 from __future__ import annotations
@@ -21,6 +27,17 @@ _OPENVLA_MAX_STEPS = {
     "libero_10": 520,
     "libero_90": 400,
 }
+# A suite of other LIBERO scenes with no parent among the above (libero_mine, libero_study_table)
+# takes LIBERO-90's limit: LIBERO-90 is the suite of the remaining single-scene tasks.
+FALLBACK_SUITE = "libero_90"
+
+
+def base_suite(suite: str) -> str:
+    """The original suite a perturbation suite perturbs (``libero_goal_lan`` -> ``libero_goal``)."""
+    for base in sorted(_OPENVLA_MAX_STEPS, key=len, reverse=True):
+        if suite == base or suite.startswith(base + "_"):
+            return base
+    return FALLBACK_SUITE
 
 
 @dataclass(frozen=True)
@@ -30,9 +47,11 @@ class Protocol:
     max_steps: dict[str, int] = field(default_factory=dict)
     env_seed: int = 0
     camera_size: int = 256
+    seeding: str = "per-case"  # every reset seeded from the case (see the module docstring)
 
     def max_steps_for(self, suite: str) -> int:
-        return self.max_steps[check_name("suite", suite, sorted(self.max_steps))]
+        """The step limit of the suite, or of the suite it perturbs."""
+        return self.max_steps[base_suite(suite)]
 
     def as_record(self) -> dict:
         return asdict(self)

@@ -43,3 +43,13 @@ def prepare() -> None:
     pin_threads()
     headless()
     ensure_robosuite_macros()
+
+
+def pin_worker_to_core(worker: str) -> None:
+    """Pin an xdist worker (``gw0``, ``gw1``, ...) to one core of those this process may use:
+    two unpinned simulator processes on two cores run slower than one (the scheduler moves them
+    and they share caches)."""
+    if not worker.startswith("gw") or not hasattr(os, "sched_setaffinity"):
+        return
+    cores = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cores[int(worker[2:]) % len(cores)]})

@@ -33,7 +33,8 @@ class SceneView:
 
     def __init__(self, libero_env):
         inner = libero_env.env
-        self._env = inner
+        # only the simulator and the robot are kept: the env itself holds the parsed BDDL goal
+        self._sim, self._robot = inner.sim, inner.robots[0]
         self._model = inner.sim.model._model
         self._data = inner.sim.data._data
         problem = inner.parsed_problem
@@ -120,19 +121,19 @@ class SceneView:
         return self.geoms_box([gid])
 
     def site_pos(self, site: str) -> np.ndarray:
-        return self._env.sim.data.get_site_xpos(site).copy()
+        return self._sim.data.get_site_xpos(site).copy()
 
     def site_size(self, site: str) -> np.ndarray:
-        return self._env.sim.model.site_size[self._env.sim.model.site_name2id(site)].copy()
+        return self._sim.model.site_size[self._sim.model.site_name2id(site)].copy()
 
     def has_site(self, site: str) -> bool:
-        return site in self._env.sim.model.site_names
+        return site in self._sim.model.site_names
 
     def joint(self, joint: str) -> float:
-        return float(self._env.sim.data.get_joint_qpos(joint))
+        return float(self._sim.data.get_joint_qpos(joint))
 
     def has_joint(self, joint: str) -> bool:
-        return joint in self._env.sim.model.joint_names
+        return joint in self._sim.model.joint_names
 
     def joint_axis(self, joint: str) -> np.ndarray:
         """The joint's axis in world coordinates."""
@@ -167,26 +168,26 @@ class SceneView:
 
     # -- robot -------------------------------------------------------------------------------
     def eef_pos(self) -> np.ndarray:
-        return self._env.sim.data.site_xpos[self._env.robots[0].eef_site_id].copy()
+        return self._sim.data.site_xpos[self._robot.eef_site_id].copy()
 
     def robot_base_pos(self) -> np.ndarray:
-        return self._env.sim.data.get_body_xpos(self._env.robots[0].robot_model.root_body).copy()
+        return self._sim.data.get_body_xpos(self._robot.robot_model.root_body).copy()
 
     def eef_rotation(self) -> np.ndarray:
-        return self._env.sim.data.site_xmat[self._env.robots[0].eef_site_id].reshape(3, 3).copy()
+        return self._sim.data.site_xmat[self._robot.eef_site_id].reshape(3, 3).copy()
 
     def wrist_joint(self) -> tuple[float, float, float]:
         """(angle, lower limit, upper limit) of the arm's last joint, the one that turns the hand
         about its pointing axis: a turn asked for past its limit stalls the whole arm."""
-        robot = self._env.robots[0]
+        robot = self._robot
         name = robot.robot_joints[-1]
-        jid = self._env.sim.model.joint_name2id(name)
-        lo, hi = self._env.sim.model.jnt_range[jid]
-        return float(self._env.sim.data.qpos[robot._ref_joint_pos_indexes[-1]]), float(lo), float(hi)
+        jid = self._sim.model.joint_name2id(name)
+        lo, hi = self._sim.model.jnt_range[jid]
+        return float(self._sim.data.qpos[robot._ref_joint_pos_indexes[-1]]), float(lo), float(hi)
 
     def gripper_qpos(self) -> np.ndarray:
-        robot = self._env.robots[0]
-        return np.array([self._env.sim.data.qpos[i] for i in robot._ref_gripper_joint_pos_indexes])
+        robot = self._robot
+        return np.array([self._sim.data.qpos[i] for i in robot._ref_gripper_joint_pos_indexes])
 
     def gripper_gap(self) -> float:
         q = self.gripper_qpos()
@@ -213,9 +214,9 @@ class SceneView:
 
     def _robot_geoms(self) -> set[int]:
         if not hasattr(self, "_robot_geom_cache"):
-            gripper = self._env.robots[0].gripper
+            gripper = self._robot.gripper
             names = list(gripper.contact_geoms) if hasattr(gripper, "contact_geoms") else []
-            ids = {self._env.sim.model.geom_name2id(n) for n in names}
+            ids = {self._sim.model.geom_name2id(n) for n in names}
             self._robot_geom_cache = ids
         return self._robot_geom_cache
 

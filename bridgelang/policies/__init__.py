@@ -1,7 +1,11 @@
 """Policies: one small protocol, backends chosen by name.
 
-A policy is reset once per episode with the exact instruction it will be judged on, then
-asked for one 7-D action per step (OSC_POSE deltas in [-1, 1] plus the gripper, -1 open).
+A policy is checked once at the start of a run (``health()``: a dead backend fails the run
+there, not every episode), reset once per episode with the exact instruction it will be judged
+on and the case's seed, asked for one 7-D action per step (OSC_POSE deltas in [-1, 1] plus the
+gripper, -1 open), and closed at the end. It may raise ``core.errors.Refusal`` from ``reset``
+or ``act`` when it cannot do what the instruction asks: the episode is then a failure with
+status ``refused``, not a harness error.
 """
 
 from __future__ import annotations
@@ -19,9 +23,9 @@ class PolicyInfo:
     """How a policy is labelled in every result, and what the env must give it."""
 
     name: str
-    kind: str  # "reference" (privileged, scripted) or "vla"
+    kind: str  # "reference" (privileged, scripted), "baseline" (no model) or "vla"
     needs_cameras: bool
-    privileged: bool
+    privileged: bool  # receives the simulator's scene (object poses): only reference policies may
     deterministic: bool
     description: str = ""
 
@@ -29,10 +33,35 @@ class PolicyInfo:
 class Policy(Protocol):
     info: PolicyInfo
 
+    def health(self) -> None:
+        """Raise ``core.errors.BackendUnavailable`` with what to do if the backend is not there."""
+
     def reset(self, instruction: str, seed: int) -> None: ...
 
     def act(self, obs) -> np.ndarray: ...
 
+    def close(self) -> None: ...
+
+
+class IdlePolicy:
+    """Holds still with the gripper open: the floor any policy should beat (a baseline, not a VLA)."""
+
+    info = PolicyInfo("idle", "baseline", needs_cameras=False, privileged=False, deterministic=True,
+                      description="sends the idle action [0,0,0,0,0,0,-1] at every step")
+
+    def health(self) -> None:
+        pass
+
+    def reset(self, instruction: str, seed: int) -> None:
+        pass
+
+    def act(self, obs) -> np.ndarray:
+        return np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+
+    def close(self) -> None:
+        pass
+
 
 POLICIES = Registry("policy")
 POLICIES.register("scripted", "bridgelang.policies.scripted.policy:ScriptedPolicy")
+POLICIES.register("idle", IdlePolicy)

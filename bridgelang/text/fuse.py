@@ -20,9 +20,9 @@ import string
 
 from bridgelang.text.clean import CleanConfig, clean_plan
 from bridgelang.text.plan import Plan, render
+from bridgelang.core.case import MODES
 from bridgelang.registry import check_name
 
-MODES = ("none", "cleaned", "raw", "full", "random", "common_action")
 PLAN_MODES = MODES[1:]
 COMMON_ACTIONS = ("take", "place", "put", "move", "pick", "push", "lift", "open", "close", "turn", "grasp", "drop")
 _END = ".?!;,: "

@@ -1,14 +1,17 @@
 """ScriptedPolicy: compiles the instruction into skills and runs them on privileged state.
 
 A reference policy, not a VLA. When the instruction carries a plan after ``?`` it executes the
-plan if every step compiles and grounds in the scene, otherwise the task part. It never reads
-the BDDL goal, and it is deterministic (the seed is accepted and unused).
+plan if every step compiles and grounds in the scene, otherwise the task part. A task it cannot
+compile or ground ("no known verb 'stack'") is refused (``core.errors.Refusal``): a failed
+episode, not a harness error. It never reads the BDDL goal, and it is deterministic (the seed
+is accepted and unused).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from bridgelang.core.errors import Refusal
 from bridgelang.policies import PolicyInfo
 from bridgelang.policies.scripted import articulated as art
 from bridgelang.policies.scripted import clearing, enclosed
@@ -49,6 +52,12 @@ class ScriptedPolicy:
         self.skills: list[Skill] = []
         self.unsupported: list[str] = []
 
+    def health(self) -> None:  # in-process and stateless: always there
+        pass
+
+    def close(self) -> None:
+        pass
+
     def reset(self, instruction: str, seed: int) -> None:
         self.instruction = instruction
         self._program = None
@@ -63,6 +72,8 @@ class ScriptedPolicy:
             return next(self._program)
         except StopIteration:
             return IDLE.copy()
+        except (LanguageError, GroundingError) as exc:  # no such verb, no such object: not a harness error
+            raise Refusal(f"the scripted reference policy cannot do {self.instruction!r}: {exc}") from None
 
     # -- compile -----------------------------------------------------------------------------
     def choose_skills(self, scene) -> list[Skill]:
