@@ -9,12 +9,16 @@ same read-only questions from that dict, with no simulator, so that the scene pl
 grounding, place targets and the scripted policy's planning (``choose_skills``,
 ``check_grounded``) can be tested on real LIBERO layouts (``fixtures/scenes/``).
 
-A snapshot is one frame: it does not move. What it cannot answer (raw geom ids, the robot's
-own sites and joints beyond the wrist tuple) raises ``SnapshotError`` naming the method. Like
-the SceneView, it never holds the BDDL goal.
+A snapshot is one frame: it does not move. What it cannot answer (raw geom ids; the sites and
+joints of the robot, beyond the wrist tuple, and of the table) raises ``SnapshotError`` naming
+the method. Like the SceneView, it never holds the BDDL goal. ``geom_box`` answers for every
+named solid geom of an object or fixture; no planning code calls it today.
 """
 
 from __future__ import annotations
+
+import json
+from pathlib import Path
 
 import numpy as np
 
@@ -62,6 +66,7 @@ def record_snapshot(scene, **meta) -> dict:
             other_sites.append(site)
 
     joints, other_joints = {}, []
+    solid = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
     for j, joint in enumerate(model.joint_names):
         body = int(m.jnt_bodyid[j])
         if body not in subtree:
@@ -69,7 +74,6 @@ def record_snapshot(scene, **meta) -> dict:
             continue
         kind = int(m.jnt_type[j])
         qpos = scene._sim.data.get_joint_qpos(joint)
-        solid = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
         on_body = np.flatnonzero((m.geom_bodyid == body) & solid)
         owner = subtree[body]
         joints[joint] = {
@@ -226,7 +230,7 @@ class SnapshotScene:
     # -- sites -------------------------------------------------------------------------------
     def _site(self, site: str, method: str) -> dict:
         if site not in self._sites:
-            why = "a robot site, not recorded" if site in self._other_sites else "no such site"
+            why = "not on an object or fixture, not recorded" if site in self._other_sites else "no such site"
             raise SnapshotError(f"{method}: {site!r}: {why}")
         return self._sites[site]
 
@@ -242,7 +246,7 @@ class SnapshotScene:
     # -- joints ------------------------------------------------------------------------------
     def _joint(self, joint: str, method: str) -> dict:
         if joint not in self._joints:
-            why = "a robot joint, not recorded" if joint in self._other_joints else "no such joint"
+            why = "not of an object or fixture, not recorded" if joint in self._other_joints else "no such joint"
             raise SnapshotError(f"{method}: {joint!r}: {why}")
         return self._joints[joint]
 
@@ -292,7 +296,8 @@ class SnapshotScene:
         return float(q[0] - q[1])
 
     def in_contact(self, name_a: str, name_b: str) -> bool:
-        self._body(name_a, "in_contact"), self._body(name_b, "in_contact")
+        self._body(name_a, "in_contact")
+        self._body(name_b, "in_contact")
         return frozenset((name_a, name_b)) in self._contacts
 
     def gripper_touches(self, name: str) -> bool:
@@ -301,7 +306,5 @@ class SnapshotScene:
 
 
 def load_snapshot(path) -> SnapshotScene:
-    import json
-    from pathlib import Path
-
+    """A ``SnapshotScene`` from a JSON file written by ``fixtures/make_scenes.py``."""
     return SnapshotScene(json.loads(Path(path).read_text()))
