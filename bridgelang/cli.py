@@ -1,8 +1,10 @@
 """The ``bridgelang`` command. The bench itself stays plain pytest (``pytest bench``).
 
-Subcommands: ``tasks`` (the catalog), ``versions``, ``summary RUN``, ``table RUN --out F``, ``plan`` (pre-generate a
-suite's plans into the cache; resumable), ``serve-planner`` (a planner behind an OpenAI-compatible route),
-``gate RUN`` (the regression gate against the recorded baseline), ``baseline update RUN`` and ``report RUN``.
+Subcommands: ``suites`` and ``tasks`` (the catalog), ``versions``, ``summary RUN``, ``table RUN --out F``, ``plan``
+(pre-generate a suite's plans into the cache; resumable), ``serve-planner`` (a planner behind an OpenAI-compatible
+route), ``gate RUN`` (the regression gate against the recorded baseline), ``baseline update RUN``, ``report RUN``,
+``merge RUN... --out DIR`` (join shards), ``launch`` (run N shards on Slurm or locally and merge them) and
+``replay RUN CASE_ID --video F`` (play a recorded case again, checking it is the same episode).
 """
 
 from __future__ import annotations
@@ -21,6 +23,48 @@ def _tasks(args) -> int:
         for t in tasks(check_suite(suite)):
             print(f"{t.key}\t{t.language}")
     return 0
+
+
+def _suites(args) -> int:
+    from bridgelang.envs.protocol import base_suite
+    from bridgelang.envs.suites import available_suites, n_init_states, tasks
+
+    for suite in available_suites():
+        perturbs = base_suite(suite)
+        print(f"{suite}\t{len(tasks(suite))} tasks\t{n_init_states(suite)} init states\tstep limit of {perturbs}")
+    return 0
+
+
+def _merge(args) -> int:
+    from bridgelang.runner.merge import merge_runs
+
+    meta, n = merge_runs([Path(r) for r in args.runs], Path(args.out))
+    print(f"merged {len(args.runs)} runs into {args.out}: {n} episodes, config {meta['config_hash']}")
+    return 0
+
+
+def _launch(args) -> int:
+    from bridgelang.runner.launch import launch
+    from bridgelang.runner.store import new_run_id
+
+    slurm = {k: v for k, v in (("slurm_partition", args.partition), ("cpus_per_task", args.cpus_per_task),
+                               ("timeout_min", args.timeout_min)) if v is not None}
+    bench_args = [a for a in args.bench_args if a != "--"]
+    out = launch(bench_args, shards=args.shards, run_id=args.run_id or new_run_id(), reports_dir=Path(args.reports_dir),
+                 executor=args.executor, slurm=slurm)
+    print(f"{len(out['shards'])} shards (exit codes {out['shard_exit_codes']}) merged into {out['run_dir']}: "
+          f"{out['episodes']} episodes")
+    for line in out["failed"]:
+        print(f"shard failed: {line}", file=sys.stderr)
+    return 1 if out["failed"] or not out["episodes"] else 0
+
+
+def _replay(args) -> int:
+    from bridgelang.runner.replay import replay_case
+
+    done = replay_case(Path(args.run), args.case_id, Path(args.video) if args.video else None)
+    print(done.line())
+    return 0 if done.same else 1
 
 
 def _versions(args) -> int:
@@ -49,7 +93,7 @@ def _gate(args) -> int:
 
     settings = GateSettings(alpha=args.alpha, min_effect=args.min_effect, max_error_rate=args.max_error_rate,
                             strict=args.strict)
-    result = gate_run(Path(args.run), Path(args.baselines), settings)
+    result = gate_run(Path(args.run), Path(args.baselines), settings, against=args.against)
     save_gate(result, Path(args.run))
     for line in result.lines():
         print(line)
@@ -59,7 +103,7 @@ def _gate(args) -> int:
 def _baseline_update(args) -> int:
     from bridgelang.analysis.baselines import update_from_run
 
-    for line in update_from_run(Path(args.run), Path(args.baselines)):
+    for line in update_from_run(Path(args.run), Path(args.baselines), replace=args.replace):
         print(line)
     print("review the change with `git diff baselines/` before committing it")
     return 0
@@ -174,6 +218,27 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("tasks", help="list the tasks of suites")
     p.add_argument("--suite", action="append", help="suite name (repeatable)")
     p.set_defaults(func=_tasks)
+    p = sub.add_parser("suites", help="list every suite the installed LIBERO provides")
+    p.set_defaults(func=_suites)
+    p = sub.add_parser("merge", help="join shards or partial runs of one configuration into one run")
+    p.add_argument("runs", nargs="+", help="reports/<run-id> directories")
+    p.add_argument("--out", required=True, help="the merged run's directory (new)")
+    p.set_defaults(func=_merge)
+    p = sub.add_parser("launch", help="run N shards of `pytest bench` with submitit (Slurm or local) and merge them")
+    p.add_argument("--executor", default="local", choices=["local", "slurm"])
+    p.add_argument("--shards", type=int, required=True)
+    p.add_argument("--run-id", help="the merged run's id (default: timestamp + random)")
+    p.add_argument("--reports-dir", default="reports")
+    p.add_argument("--partition", help="Slurm partition")
+    p.add_argument("--cpus-per-task", type=int, help="Slurm cpus per task")
+    p.add_argument("--timeout-min", type=int, help="per-shard time limit in minutes (default 1440)")
+    p.add_argument("bench_args", nargs=argparse.REMAINDER, help="after --: the `pytest bench` options, e.g. -- --suites libero_goal")
+    p.set_defaults(func=_launch)
+    p = sub.add_parser("replay", help="play a recorded case again (camera on), check outcome and trajectory hash")
+    p.add_argument("run", help="reports/<run-id>")
+    p.add_argument("case_id", help="e.g. libero_goal-t03-i07-s7-none")
+    p.add_argument("--video", help="write the agentview camera to this MP4")
+    p.set_defaults(func=_replay)
     p = sub.add_parser("versions", help="print the simulator and package versions results record")
     p.set_defaults(func=_versions)
     p = sub.add_parser("summary", help="print the results table of a run")
@@ -208,6 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
     q = bsub.add_parser("update", help="write or overwrite the baselines of a run's configuration, printing the change")
     q.add_argument("run", help="reports/<run-id>")
     q.add_argument("--baselines", default="baselines", help="baselines directory (default: baselines)")
+    q.add_argument("--replace", action="store_true",
+                   help="delete the baselines this one supersedes (same name, another config hash)")
     q.set_defaults(func=_baseline_update)
     p = sub.add_parser("report", help="write a run's markdown and self-contained HTML report with plots")
     p.add_argument("runs", nargs="+", help="reports/<run-id> (several: their records are reported together)")
@@ -224,6 +291,7 @@ def _gate_args(p) -> None:
     d = GateSettings()
     p.add_argument("--baselines", default="baselines", help="baselines directory (default: baselines)")
     p.add_argument("--strict", action="store_true", help="also fail on any flipped paired episode (deterministic policies)")
+    p.add_argument("--against", metavar="CONFIG_HASH", help="gate against the baselines of another configuration")
     p.add_argument("--alpha", type=float, default=d.alpha, help=f"significance level after Holm (default {d.alpha})")
     p.add_argument("--min-effect", type=float, default=d.min_effect,
                    help=f"smallest drop in success rate that counts, 0-1 (default {d.min_effect})")

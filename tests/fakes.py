@@ -54,8 +54,9 @@ class FakeEnv:
         self.resets = []
         self.actions = []
 
-    def reset(self, init_state):
+    def reset(self, init_state, scene_seed):
         self.resets.append(init_state)
+        self.seeds = getattr(self, "seeds", []) + [scene_seed]
         self.t = 0
 
     def step(self, action):
@@ -66,6 +67,9 @@ class FakeEnv:
 
     def success(self):
         return self.succeed_at is not None and self.t >= self.succeed_at
+
+    def state_digest(self):  # the stand-in's whole state is its step counter
+        return self.t.to_bytes(8, "little")
 
     def set_cameras(self, on):  # the stand-in has no cameras
         pass
@@ -82,6 +86,12 @@ class FakePolicy:
 
     def __init__(self):
         self.instructions = []
+
+    def health(self):
+        pass
+
+    def close(self):
+        pass
 
     def reset(self, instruction, seed):
         self.instructions.append((instruction, seed))

@@ -9,6 +9,7 @@ import numpy as np
 from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS, failure_counts, failure_line, failure_mode, trajectory_features
 from bridgelang.analysis.report import write_report
 from tests.test_gate import write_run
+from tests.test_stats_results import record
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -25,17 +26,19 @@ def test_frozen_jitter_and_timeout_are_told_apart():
     wobble = trajectory_features(wobble_pos, wobble_act)
     assert still["tail_path_m"] < 0.001 and moving["tail_net_m"] > 0.09 and wobble["tail_reversal_rate"] == 1.0
     assert wobble["tail_gripper_toggles"] == 9 and wobble["window"] == 50
-    fail = dict(success=False, status="ok")
-    assert failure_mode({**fail, "trajectory": still}) == "frozen"
-    assert failure_mode({**fail, "trajectory": wobble}) == "jitter"
-    assert failure_mode({**fail, "trajectory": moving}) == "timeout"
-    assert failure_mode({**fail, "status": "error", "trajectory": None}) == "error"
-    assert failure_mode({"success": True, "status": "ok", "trajectory": still}) is None
-    assert failure_mode({**fail, "trajectory": None}) == "timeout"  # records from before trajectories
-    counts = failure_counts([{**fail, "trajectory": still}] * 2 + [{**fail, "trajectory": wobble}])
+    def fail(**kw):
+        return record(**{"success": False, "status": "ok", **kw})
+    assert failure_mode(fail(trajectory=still)) == "frozen"
+    assert failure_mode(fail(trajectory=wobble)) == "jitter"
+    assert failure_mode(fail(trajectory=moving)) == "timeout"
+    assert failure_mode(fail(status="error", trajectory=None)) == "error"
+    assert failure_mode(fail(status="refused", error="no known verb 'stack'")) == "refused"
+    assert failure_mode(record(success=True, status="ok", trajectory=still)) is None
+    assert failure_mode(fail(trajectory=None)) == "timeout"  # records from before trajectories
+    counts = failure_counts([fail(trajectory=still)] * 2 + [fail(trajectory=wobble)])
     assert counts == {"frozen": 2, "jitter": 1}
-    line = failure_line([{**fail, "trajectory": still}])
-    assert "frozen 1, jitter 0, timeout 0, error 0" in line and f"< {DEFAULT_THRESHOLDS.frozen_path_m} m" in line
+    line = failure_line([fail(trajectory=still)])
+    assert "frozen 1, jitter 0, timeout 0, refused 0, error 0" in line and f"< {DEFAULT_THRESHOLDS.frozen_path_m} m" in line
 
 
 class _Collect(HTMLParser):

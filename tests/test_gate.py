@@ -1,5 +1,6 @@
 """The regression gate and baseline regeneration on recorded runs (synthetic records, no MuJoCo)."""
 
+import dataclasses
 import json
 import random
 import subprocess
@@ -10,6 +11,7 @@ import pytest
 
 from bridgelang.analysis import baselines as bl
 from bridgelang.analysis.gate import GateSettings, compare, gate_run
+from bridgelang.core.config import RunConfig
 from tests.test_stats_results import record
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -21,7 +23,9 @@ def write_run(root: Path, run_id: str, outcome, config=CONFIG, tasks=range(10), 
     """A run directory like `pytest bench` writes: outcome(task, init, mode) -> success."""
     run = root / run_id
     run.mkdir(parents=True)
-    (run / "run.json").write_text(json.dumps({"run_id": run_id, "commit": "abc1234", "config": config, "versions": {}}))
+    rc = run_config(config)
+    (run / "run.json").write_text(json.dumps({"run_id": run_id, "commit": "abc1234", "config": config, "versions": {},
+                                              "run_config": rc.as_record(), "config_hash": rc.hash}))
     lines = []
     for t in tasks:
         for i in inits:
@@ -33,6 +37,15 @@ def write_run(root: Path, run_id: str, outcome, config=CONFIG, tasks=range(10), 
     return run
 
 
+def run_config(config=CONFIG) -> RunConfig:
+    return RunConfig(**{k: config[k] for k in ("policy", "planner", "protocol", "policy_options", "planner_options")})
+
+
+def baseline_file(baselines: Path, config=CONFIG) -> Path:
+    name = f"{config['policy']}__{config['planner']}__{'+'.join(config['modes'])}__libero_goal"
+    return baselines / "recorded" / f"{name}__{run_config(config).hash}.json"
+
+
 def usual(t, i, mode):  # what the unchanged policy does: task 3 never works, the rest always
     return t != 3
 
@@ -40,7 +53,7 @@ def usual(t, i, mode):  # what the unchanged policy does: task 3 never works, th
 def test_missing_baseline_is_written_and_fails_then_the_rerun_passes(tmp_path):
     baselines = tmp_path / "baselines"
     first = gate_run(write_run(tmp_path, "first", usual), baselines)
-    path = baselines / "recorded" / "scripted__scene__none+cleaned__libero_goal.json"
+    path = baseline_file(baselines)
     assert first.failed and path.exists() and any(str(path) in m for m in first.missing)
     assert "MISSING BASELINE" in "\n".join(first.lines())
     again = gate_run(write_run(tmp_path, "again", usual), baselines)
@@ -79,8 +92,8 @@ def test_noise_below_significance_passes_but_strict_fails_on_a_flip(tmp_path):
 
 def test_a_drop_smaller_than_the_minimum_effect_is_not_a_regression():
     rng = random.Random(0)
-    base = [json.loads(record(task_id=t, init_state=i, success=True).to_json()) for t in range(10) for i in range(50)]
-    run = [dict(r, success=not (r["task_id"] == 0 and r["init_state"] < 20)) for r in base]  # -4 points on 500
+    base = [record(task_id=t, init_state=i, success=True) for t in range(10) for i in range(50)]
+    run = [dataclasses.replace(r, success=not (r.task_id == 0 and r.init_state < 20)) for r in base]  # -4 points on 500
     rng.shuffle(run)
     suite = next(c for c in compare(base, run, GateSettings()) if c.task_id is None)
     assert suite.breaks == 20 and suite.p < 1e-5 and not suite.regressed  # significant, but under 5 points
@@ -109,12 +122,13 @@ def test_an_error_rate_above_the_threshold_fails(tmp_path):
 def test_force_regen_rewrites_one_episode_per_line_and_reports_the_flips(tmp_path):
     baselines = tmp_path / "baselines"
     gate_run(write_run(tmp_path, "base", usual), baselines)
-    path = baselines / "recorded" / "scripted__scene__none+cleaned__libero_goal.json"
+    path = baseline_file(baselines)
     before = path.read_text()
     assert before.count('{"init_state"') == 200 and len(before.splitlines()) > 200  # one episode per line
     fixed = write_run(tmp_path, "fixed", lambda t, i, m: True)
     regen = gate_run(fixed, baselines, force_regen=True)
-    assert not regen.failed and "0 episodes added, 0 removed, 20 flipped" in regen.regenerated[0]
+    assert regen.failed and "0 episodes added, 0 removed, 20 flipped" in regen.regenerated[0]  # a regen is never green
+    assert "BASELINE REGENERATED" in "\n".join(regen.lines())
     assert path.read_text() != before and bl.read_baseline(path)["source"]["run_id"] == "fixed"
     assert not gate_run(fixed, baselines).failed  # now the baseline
 
@@ -137,12 +151,23 @@ def test_cli_gate_and_baseline_update(tmp_path):
     assert out.returncode == 2 and "expected a run directory" in out.stderr
 
 
-def test_a_baseline_from_another_protocol_is_refused(tmp_path):
+def test_baselines_are_keyed_by_configuration_and_another_one_is_compared_only_on_request(tmp_path):
     baselines = tmp_path / "baselines"
     gate_run(write_run(tmp_path, "base", usual), baselines)
-    lerobot = write_run(tmp_path, "lerobot", usual, config={**CONFIG, "protocol": "lerobot"})
-    with pytest.raises(bl.BaselineError, match="protocol 'openvla', the run used 'lerobot'"):
-        gate_run(lerobot, baselines)
+    # two option sets of one policy never share a baseline: the planted run has none of its own
+    planted_config = {**CONFIG, "policy_options": {"disabled_skills": "place"}}
+    planted = write_run(tmp_path, "planted", lambda t, i, m: t < 2, config=planted_config)
+    own = gate_run(planted, tmp_path / "other-baselines")
+    assert own.missing and not own.comparisons and baseline_file(tmp_path / "other-baselines", planted_config).exists()
+    lerobot = gate_run(write_run(tmp_path, "lerobot", usual, config={**CONFIG, "protocol": "lerobot"}), baselines)
+    assert lerobot.missing and run_config({**CONFIG, "protocol": "lerobot"}).hash in lerobot.missing[0]
+    # compared with the unplanted configuration by its hash: the regression, and what differs
+    against = gate_run(planted, baselines, against=run_config().hash)
+    text = "\n".join(against.lines())
+    assert against.failed and "REGRESSION libero_goal [none]" in text
+    assert "another configuration" in text and "policy_options: {} -> {'disabled_skills': 'place'}" in text
+    with pytest.raises(bl.BaselineError, match="no baseline of configuration 0000"):
+        gate_run(planted, baselines, against="0000")
 
 
 def test_published_tables_are_labelled_and_complete():
@@ -173,8 +198,9 @@ def test_the_nightly_workflow_runs_a_valid_gated_bench_command(tmp_path):
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     assert "100 tests collected" in out.stdout or "100/" in out.stdout
-    baseline = ROOT / "baselines" / "recorded" / "scripted__scene__none+cleaned__libero_goal.json"
-    assert baseline.exists(), "the nightly gate needs the committed baseline of its configuration"
+    default = {**CONFIG, "modes": ["none", "cleaned"]}
+    baseline = baseline_file(ROOT / "baselines", default)
+    assert baseline.exists(), f"the nightly gate needs the committed baseline of its configuration: {baseline}"
 
 
 def test_a_baseline_with_more_modes_serves_a_run_of_fewer(tmp_path):
@@ -183,6 +209,6 @@ def test_a_baseline_with_more_modes_serves_a_run_of_fewer(tmp_path):
     gate_run(write_run(tmp_path, "six", usual, config=six), baselines)
     result = gate_run(write_run(tmp_path, "two", lambda t, i, m: usual(t, i, m) and t != 2), baselines)
     assert not result.missing and result.failed and "libero_goal t02 [cleaned]" in {c.scope for c in result.regressions}
-    assert any("compared with the same cases in scripted__scene__none+cleaned+raw+full+random+common_action" in n
-               for n in result.notes)
+    assert any("compared with scripted__scene__none+cleaned+raw+full+random+common_action__libero_goal__" in n
+               and "(the same configuration" in n for n in result.notes)
     assert {c.mode for c in result.comparisons} == {"none", "cleaned"}

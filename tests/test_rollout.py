@@ -11,7 +11,9 @@ def test_success_stops_the_episode_and_is_recorded():
     rec = run_episode(env, policy, record(instruction="do it", max_steps=100), get_protocol("openvla"))
     assert rec.success and rec.status == "ok"
     assert rec.steps == 5 and rec.first_success_step == 5  # 10 settle steps come first
-    assert env.resets == [0] and policy.instructions == [("do it", 7)]
+    seed = rec.case.scene_seed  # the case's seed, not the bare seed 7: it seeds the scene and the policy
+    assert env.resets == [0] and env.seeds == [seed] and policy.instructions == [("do it", seed)] and rec.scene_seed == seed
+    assert rec.trajectory_hash and len(rec.trajectory_hash) == 20
     assert all(list(a) == [0, 0, 0, 0, 0, 0, -1] for a in env.actions[:10])
 
 
@@ -22,6 +24,29 @@ def test_failure_runs_to_max_steps():
     # the trajectory's tail: 1 mm a step (the stand-in env), no action at all -> no reversals
     assert rec.trajectory["steps_seen"] == 30 and rec.trajectory["tail_path_m"] == 0.029
     assert rec.trajectory["tail_reversal_rate"] == 0.0 and rec.trajectory["window"] == 50
+
+
+def test_the_trajectory_hash_names_the_actions_and_the_final_state():
+    from bridgelang.runner.rollout import trajectory_hash
+
+    a = run_episode(FakeEnv(succeed_at=15), FakePolicy(), record(max_steps=100), get_protocol("openvla"))
+    b = run_episode(FakeEnv(succeed_at=15), FakePolicy(), record(max_steps=100), get_protocol("openvla"))
+    c = run_episode(FakeEnv(succeed_at=16), FakePolicy(), record(max_steps=100), get_protocol("openvla"))
+    assert a.trajectory_hash == b.trajectory_hash != c.trajectory_hash  # one more step: another trajectory
+    assert trajectory_hash([[0.0] * 7], b"s") != trajectory_hash([[0.0] * 6 + [1e-12]], b"s")
+    assert trajectory_hash([[0.0] * 7], b"s") != trajectory_hash([[0.0] * 7], b"t")
+
+
+def test_a_refusal_is_a_failed_episode_not_an_error():
+    from bridgelang.core.errors import Refusal
+
+    class Refusing(FakePolicy):
+        def act(self, obs):
+            raise Refusal("no known verb 'stack'")
+
+    rec = run_episode(FakeEnv(), Refusing(), record(max_steps=30), get_protocol("openvla"))
+    assert rec.status == "refused" and rec.error == "no known verb 'stack'" and not rec.succeeded
+    assert rec.is_refused and not rec.is_error and rec.steps == 0
 
 
 def test_an_exception_ends_the_episode_as_an_error_with_its_reason():

@@ -31,12 +31,37 @@ def test_catalog_has_the_four_suites_with_50_init_states():
     assert tasks("libero_spatial")[0].language.startswith("pick up the black bowl between the plate and the ramekin")
 
 
-def test_scene_view_reads_state_but_not_the_goal(goal_env):
-    goal_env.reset(0)
+def _reachable(root, depth=3):
+    """Every object reachable from ``root`` through instance attributes, dict values and
+    sequences, ``depth`` levels down (what code holding ``root`` can get at without imports)."""
+    seen, frontier = {id(root): root}, [root]
+    for _ in range(depth):
+        nxt = []
+        for obj in frontier:
+            children = list(vars(obj).values()) if hasattr(obj, "__dict__") else []
+            if isinstance(obj, dict):
+                children += list(obj.values())
+            elif isinstance(obj, (list, tuple)):
+                children += list(obj)
+            for child in children:
+                if id(child) not in seen and not isinstance(child, (str, bytes, int, float, np.ndarray)):
+                    seen[id(child)] = child
+                    nxt.append(child)
+        frontier = nxt
+    return list(seen.values())
+
+
+def test_scene_view_reads_state_but_cannot_reach_the_goal(goal_env):
+    goal_env.reset(0, 1)
     scene = goal_env.scene
     assert "flat_stove_1" in scene.fixtures and scene.category("akita_black_bowl_1") == "akita_black_bowl"
     assert scene.box("plate_1").size[0] > 0.1 and 0.0 < scene.gripper_gap() < 0.1
-    assert not any("goal" in name for name in dir(scene))
+    # the real path to the goal is the env's parsed BDDL: nothing the scene holds leads to it
+    problem = goal_env._env.env.parsed_problem
+    assert problem["goal_state"]  # it is there, in the env
+    reachable = _reachable(scene)
+    assert not any(obj is problem or obj is goal_env._env.env or obj is problem["goal_state"] for obj in reachable)
+    assert not any(isinstance(obj, dict) and "goal_state" in obj for obj in reachable)
 
 
 def test_scripted_policy_turns_on_the_stove_in_a_real_episode(goal_env):
@@ -79,7 +104,7 @@ def test_a_reused_env_replays_the_same_actions_exactly(goal_env):
     import numpy as np
 
     def trajectory():
-        goal_env.reset(3)
+        goal_env.reset(3, 11)
         out = []
         for k in range(25):
             goal_env.step([0.4, -0.2, 0.1, 0, 0, 0.2, 1] if k >= 10 else [0, 0, 0, 0, 0, 0, -1])
@@ -101,7 +126,7 @@ def test_bench_selects_exactly_one_episode_by_id(tmp_path):
     assert len(rows) == 1 and rows[0]["suite"] == "libero_spatial" and rows[0]["task_id"] == 0
     assert rows[0]["instruction"] == rows[0]["task"] and rows[0]["policy_kind"] == "reference"
     assert rows[0]["versions"]["mujoco"] == "3.3.2"
-    assert "bridgelang results" in out.stdout and "1/1" in out.stdout or "0/1" in out.stdout
+    assert "bridgelang results" in out.stdout and ("1/1" in out.stdout or "0/1" in out.stdout)
     meta = json.loads((tmp_path / "one" / "run.json").read_text())
     assert meta["config"]["policy"] == "scripted" and "commit" in meta
 
@@ -163,7 +188,7 @@ def test_cameras_render_the_first_frame_then_stop_until_the_next_reset():
     from bridgelang.envs.suites import get_task
 
     with LiberoEnv(get_task("libero_goal", 8), cameras=True, camera_size=64) as env:
-        env.reset(0)
+        env.reset(0, 5)
         env.step([0, 0, 0, 0, 0, 0, -1])
         first = env.observation("t", privileged=False).images
         assert sorted(first) == ["agentview", "robot0_eye_in_hand"] and first["agentview"].shape == (64, 64, 3)
@@ -171,8 +196,7 @@ def test_cameras_render_the_first_frame_then_stop_until_the_next_reset():
         env.set_cameras(False)
         env.step([0, 0, 0, 0, 0, 0, -1])
         assert env.observation("t", privileged=False).images == {}
-        env.reset(0)  # back on for the next episode's first frame
+        env.reset(0, 5)  # back on for the next episode's first frame
         env.step([0, 0, 0, 0, 0, 0, -1])
         again = env.observation("t", privileged=False).images["agentview"]
-        # the same scene; not pixel-equal, since LIBERO re-samples the fixtures (~1 cm) at every reset
-        assert again.shape == (64, 64, 3) and np.abs(again.astype(int) - first["agentview"].astype(int)).mean() < 12
+        assert np.array_equal(again, first["agentview"])  # the same seeded reset: the same scene, pixel for pixel

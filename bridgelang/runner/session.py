@@ -63,13 +63,13 @@ def build_planner(run: RunConfig, plan_cache: Path | None):
 
 class BenchSession:
     def __init__(self, config: BenchConfig | RunConfig, run_id: str, reports_dir: Path, plan_cache: Path | None = None,
-                 *, cameras: bool | None = None, camera_names=None):
+                 *, planner=None, cameras: bool | None = None, camera_names=None):
         self.run_config = config.run if isinstance(config, BenchConfig) else config
         self.run_id = run_id
         self.records_path = Path(reports_dir) / run_id / RECORDS
         self.protocol = get_protocol(self.run_config.protocol)
         self.policy = build_policy(self.run_config)
-        self.planner = build_planner(self.run_config, plan_cache)
+        self.planner = planner if planner is not None else build_planner(self.run_config, plan_cache)
         if cameras is None:
             cameras = self.policy.info.needs_cameras or self.planner.info.needs_image
         self.envs = EnvPool(cameras, self.protocol.camera_size, self.protocol.env_seed, camera_names)

@@ -1,0 +1,72 @@
+"""Running N shards of one benchmark and merging them: the scheduling is submitit's.
+
+``bridgelang launch --executor slurm --shards 8 -- --suites libero_10 --episodes 50`` submits
+a Slurm job array of eight ``pytest bench ... --shard i/8`` jobs; ``--executor local`` runs the
+same jobs as local processes (submitit's LocalExecutor), which is how the tests run it. When
+every shard has finished, their runs are merged into ``reports/<run-id>``. A failed shard is
+reported with its log, and the merge still joins the shards that finished, so
+``pytest bench --resume`` can complete the rest.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+EXECUTORS = ("local", "slurm")
+
+
+@dataclass(frozen=True)
+class ShardJob:
+    """One shard as a submitit job: runs ``pytest bench`` in the project's root."""
+
+    root: str
+    bench_args: tuple[str, ...]
+    run_id: str
+    reports_dir: str
+    shard: str
+
+    def __call__(self) -> int:
+        cmd = [sys.executable, "-m", "pytest", "bench", "-q", "-p", "no:cacheprovider", *self.bench_args,
+               "--shard", self.shard, "--run-id", self.run_id, "--reports-dir", self.reports_dir]
+        print(" ".join(cmd), flush=True)
+        return subprocess.run(cmd, cwd=self.root).returncode
+
+
+def shard_run_id(run_id: str, index: int, count: int) -> str:
+    return f"{run_id}-shard{index}of{count}"
+
+
+def launch(bench_args: list[str], *, shards: int, run_id: str, reports_dir: Path, executor: str = "local",
+           slurm: dict | None = None, root: Path | None = None) -> dict:
+    """Run the shards, wait for them, merge what finished into ``reports_dir/run_id``."""
+    import submitit
+
+    from bridgelang.runner.merge import merge_runs
+
+    if executor not in EXECUTORS:
+        raise ValueError(f"unknown executor {executor!r}; available: {', '.join(EXECUTORS)}")
+    if shards < 1:
+        raise ValueError(f"--shards must be at least 1, got {shards}")
+    reports_dir = Path(reports_dir).resolve()
+    root = Path(root or Path(__file__).resolve().parents[2])
+    folder = reports_dir / run_id / "launch"
+    ex = submitit.AutoExecutor(folder=str(folder), cluster=None if executor == "slurm" else "local")
+    ex.update_parameters(timeout_min=int((slurm or {}).pop("timeout_min", 24 * 60)), **(slurm or {}))
+    jobs_spec = [ShardJob(str(root), tuple(bench_args), shard_run_id(run_id, i, shards), str(reports_dir), f"{i}/{shards}")
+                 for i in range(shards)]
+    with ex.batch():
+        jobs = [ex.submit(spec) for spec in jobs_spec]
+    codes, failed = [], []
+    for spec, job in zip(jobs_spec, jobs):
+        try:
+            codes.append(job.result())
+        except Exception as exc:  # noqa: BLE001 - a crashed shard is reported, the others still merge
+            codes.append(None)
+            failed.append(f"{spec.shard}: {type(exc).__name__}: {str(exc)[-500:]} (log: {job.paths.stdout})")
+    finished = [reports_dir / s.run_id for s in jobs_spec if (reports_dir / s.run_id / "episodes.jsonl").exists()]
+    meta, n = merge_runs(finished, reports_dir / run_id) if finished else ({}, 0)
+    return {"run_dir": str(reports_dir / run_id), "episodes": n, "shard_exit_codes": codes, "failed": failed,
+            "shards": [s.run_id for s in jobs_spec]}

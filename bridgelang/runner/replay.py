@@ -1,0 +1,180 @@
+"""Replaying a recorded case with the camera on, and checking that it is the same episode.
+
+Cases are deterministic (every reset is seeded from the case), so a case played again under
+the run's configuration retraces its record: the same outcome and the same trajectory hash.
+The policy gets exactly the recorded instruction: the planner's recorded text is replayed
+(``RecordedPlanner``) instead of asking the planner again, which may be a server that is gone.
+Rendering reads the simulator without changing it, so turning the camera on changes nothing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+from bridgelang.core.case import Case
+from bridgelang.core.config import RunConfig
+from bridgelang.core.record import EpisodeRecord
+from bridgelang.planners import NoPlanner
+from bridgelang.planners.result import error_result, result_from_text
+from bridgelang.runner.store import VIDEOS, append_line, read_run
+
+VIDEO_CAMERA = "agentview"
+FPS = 20  # the control rate
+
+
+class RecordedPlanner:
+    """Gives back the plan text an episode's record holds, as the planner gave it then."""
+
+    def __init__(self, record: EpisodeRecord, info):
+        self.record = record
+        self.info = dataclasses.replace(info, needs_image=False, privileged=False)
+        self.config_hash = "recorded"
+
+    def plan(self, image, task: str, scene=None):
+        r, ids = self.record, dict(planner_id=self.info.name, config_hash="recorded", latency_s=0.0)
+        if r.plan_status == "error":
+            return error_result(r.plan_error or "recorded as an error", **ids)
+        return dataclasses.replace(result_from_text(r.plan_raw or "", **ids), cached=bool(r.plan_cached))
+
+
+@dataclass
+class Replayed:
+    record: EpisodeRecord  # as recorded
+    replayed: EpisodeRecord  # as played again
+    video: Path | None
+
+    @property
+    def same_outcome(self) -> bool:
+        return self.record.outcome == self.replayed.outcome
+
+    @property
+    def same_trajectory(self) -> bool:
+        return self.record.trajectory_hash is not None and self.record.trajectory_hash == self.replayed.trajectory_hash
+
+    @property
+    def same(self) -> bool:
+        return self.same_outcome and self.same_trajectory and self.record.instruction == self.replayed.instruction
+
+    def line(self) -> str:
+        verdict = "the same episode" if self.same else "DIFFERS from its record"
+        where = f" -> {self.video}" if self.video else ""
+        return (f"replay {self.record.case_id}: {verdict} (recorded {_outcome(self.record)}, hash "
+                f"{self.record.trajectory_hash}; replayed {_outcome(self.replayed)}, hash {self.replayed.trajectory_hash}){where}")
+
+
+def _outcome(r: EpisodeRecord) -> str:
+    return r.status if r.status != "ok" else ("success" if r.success else "failure")
+
+
+class VideoRecorder:
+    """Collects the video camera's frame after the settle and after every step."""
+
+    def __init__(self):
+        self.frames = []
+
+    def __call__(self, env) -> None:
+        image = env.observation("", privileged=False).images.get(VIDEO_CAMERA)
+        if image is not None:
+            self.frames.append(image)
+
+    def write(self, path: Path) -> Path:
+        try:
+            import imageio_ffmpeg
+        except ImportError:
+            raise RuntimeError("videos need imageio-ffmpeg: install it with: pip install 'bridgelang[video]'") from None
+        if not self.frames:
+            raise RuntimeError("no frames were rendered: the env has no camera")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        h, w = self.frames[0].shape[:2]
+        writer = imageio_ffmpeg.write_frames(str(path), (w, h), fps=FPS, quality=7, macro_block_size=16)
+        writer.send(None)
+        for frame in self.frames:
+            writer.send(frame.tobytes())
+        writer.close()
+        return path
+
+
+class Replayer:
+    """Plays cases of one recorded run again, one env per task (reused like the bench's)."""
+
+    def __init__(self, run_dir: Path):
+        from bridgelang.runner.session import BenchSession, build_policy
+
+        self.run_dir = Path(run_dir)
+        self.meta, records = read_run(self.run_dir)
+        self.records = {r.case_id: r for r in records}  # a case recorded twice: its last record
+        self.run_config = _run_config(self.meta)
+        self.notes = []
+        if self.run_config.hash != self.meta.get("config_hash"):
+            self.notes.append(f"note: replaying under config {self.run_config.hash}, the run recorded "
+                              f"{self.meta.get('config_hash')}: " + "; ".join(self.run_config.differences(self.meta["run_config"])))
+        needs_cameras = build_policy(self.run_config).info.needs_cameras
+        cameras = ("agentview", "robot0_eye_in_hand") if needs_cameras else (VIDEO_CAMERA,)
+        self.session = BenchSession(self.run_config, f"replay-{self.meta['run_id']}", self.run_dir / "replays",
+                                    planner=NoPlanner(), cameras=True, camera_names=cameras)
+
+    def record_of(self, case_id: str) -> EpisodeRecord:
+        Case.parse(case_id)
+        if case_id not in self.records:
+            raise ValueError(f"case {case_id!r} is not in run {self.meta['run_id']} ({len(self.records)} cases recorded)")
+        return self.records[case_id]
+
+    def replay(self, case_id: str, video: Path | None = None) -> Replayed:
+        record = self.record_of(case_id)
+        self.session.planner = RecordedPlanner(record, _planner_info(self.run_config))
+        recorder = VideoRecorder()
+        replayed = self.session.play(record.case, on_step=recorder)
+        written = recorder.write(Path(video)) if video is not None else None
+        return Replayed(record, replayed, written)
+
+    def close(self) -> None:
+        self.session.close()
+
+
+def _run_config(meta: dict) -> RunConfig:
+    rc = meta["run_config"]
+    return RunConfig(policy=rc["policy"], planner=rc["planner"], protocol=rc["protocol"],
+                     policy_options=rc.get("policy_options", {}), planner_options=rc.get("planner_options", {}))
+
+
+def _planner_info(run: RunConfig):
+    """The run's planner's labels, without building it (it may be a model or a server)."""
+    from bridgelang.planners import PLANNERS, PlannerInfo
+
+    factory = PLANNERS.factory(run.planner)
+    info = getattr(factory, "info", None)
+    return info if isinstance(info, PlannerInfo) else PlannerInfo(run.planner, "unknown", needs_image=False)
+
+
+def replay_case(run_dir: Path, case_id: str, video: Path | None = None) -> Replayed:
+    replayer = Replayer(run_dir)
+    try:
+        return replayer.replay(case_id, video)
+    finally:
+        replayer.close()
+
+
+def replay_run(run_dir: Path, which: str = "failures") -> list[str]:
+    """Replay a run's failed (``failures``) or all (``all``) cases into ``videos/<case id>.mp4``
+    and index them in ``videos.jsonl``, which links them from the records and the report."""
+    replayer = Replayer(run_dir)
+    chosen = [r for r in replayer.records.values() if which == "all" or not r.succeeded]
+    lines = list(replayer.notes)
+    try:
+        for r in sorted(chosen, key=lambda r: r.case):
+            rel = Path("videos") / f"{r.case_id}.mp4"
+            done = replayer.replay(r.case_id, Path(run_dir) / rel)
+            append_line(Path(run_dir) / VIDEOS, _index_line(r.case_id, rel, done))
+            lines.append(done.line())
+    finally:
+        replayer.close()
+    return lines or [f"videos: no {'cases' if which == 'all' else 'failed cases'} to replay"]
+
+
+def _index_line(case_id: str, rel: Path, done: Replayed) -> str:
+    import json
+
+    return json.dumps({"case_id": case_id, "video": str(rel), "same_outcome": done.same_outcome,
+                       "same_trajectory": done.same_trajectory, "replayed_hash": done.replayed.trajectory_hash})
