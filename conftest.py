@@ -9,7 +9,8 @@ from bridgelang.envs import runtime
 runtime.pin_threads()
 runtime.headless()
 
-OPT_IN = {"weights": "needs real model weights", "gpu": "needs a GPU"}
+OPT_IN = {"weights": "needs real model weights", "gpu": "needs a GPU",
+          "slow": "plays every LIBERO-PRO perturbation suite (minutes)"}
 
 
 def pytest_addoption(parser):

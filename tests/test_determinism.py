@@ -1,0 +1,88 @@
+"""Same case, same trajectory (marker ``sim``), in dm_control's manner, over every suite.
+
+A case is played alone in a fresh env, then after another case in the same env, and on another
+worker (a separate process): a deterministic policy must give the identical trajectory hash
+(every action and the final simulator state) each time. The four main suites and libero_90 run
+by default; every LIBERO-PRO perturbation suite the installed LIBERO ships runs with --run-slow.
+"""
+
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bridgelang.envs.suites import ORIGINAL_SUITES, available_suites, tasks
+
+pytestmark = pytest.mark.sim
+ROOT = Path(__file__).resolve().parents[1]
+STEPS = 60  # enough for the scripted policy to reach, touch and move things
+
+
+def suite_params():
+    out = []
+    for suite in available_suites():
+        if suite in ORIGINAL_SUITES:
+            last = len(tasks(suite)) - 1  # libero_10 t09: the microwave whose placement drifted with every reset
+            out += [pytest.param(suite, 0, id=f"{suite}-t00"), pytest.param(suite, last, id=f"{suite}-t{last:02d}")]
+        else:
+            out.append(pytest.param(suite, 0, id=f"{suite}-t00", marks=pytest.mark.slow))
+    return out
+
+
+def play(env, suite: str, task_id: int, init_state: int) -> str:
+    from bridgelang.envs.protocol import get_protocol
+    from bridgelang.policies.scripted.policy import ScriptedPolicy
+    from bridgelang.runner.rollout import run_episode
+    from tests.test_stats_results import record
+
+    protocol = dataclasses.replace(get_protocol("openvla"), max_steps=dict.fromkeys(get_protocol("openvla").max_steps, STEPS))
+    task = tasks(suite)[task_id]
+    rec = run_episode(env, ScriptedPolicy(), record(suite=suite, task_id=task_id, init_state=init_state,
+                                                    instruction=task.language, max_steps=STEPS), protocol)
+    assert rec.status != "error", rec.error
+    return rec.trajectory_hash
+
+
+def fresh_env(suite, task_id):
+    from bridgelang.envs.libero_env import LiberoEnv
+
+    return LiberoEnv(tasks(suite)[task_id], cameras=False)
+
+
+@pytest.mark.parametrize("suite, task_id", suite_params())
+def test_a_case_gives_the_same_trajectory_alone_and_after_other_cases(suite, task_id):
+    with fresh_env(suite, task_id) as env:
+        alone = play(env, suite, task_id, 0)
+        other = play(env, suite, task_id, 1)
+        play(env, suite, task_id, 2)
+        after = play(env, suite, task_id, 0)
+    assert alone == after, f"{suite} t{task_id:02d} i00 changed after two other cases"
+    assert other != alone  # another init state is another episode: the hash can tell them apart
+
+
+WORKER = """
+import json, sys
+from tests.test_determinism import fresh_env, play
+out = {}
+for suite, task_id in json.loads(sys.argv[1]):
+    with fresh_env(suite, task_id) as env:
+        out[f"{suite}/{task_id}"] = play(env, suite, task_id, 0)
+print("HASHES " + json.dumps(out))
+"""
+
+
+def test_a_case_gives_the_same_trajectory_on_another_worker_and_in_another_order():
+    cases = [(s, 0) for s in ORIGINAL_SUITES]
+    worker = subprocess.run([sys.executable, "-c", WORKER, json.dumps(cases)], cwd=ROOT, capture_output=True, text=True,
+                            timeout=900)
+    assert worker.returncode == 0, worker.stderr[-3000:]
+    theirs = json.loads(worker.stdout.split("HASHES ", 1)[1])
+    ours = {}
+    for suite, task_id in reversed(cases):  # here: the other order, each after a different case of its task
+        with fresh_env(suite, task_id) as env:
+            play(env, suite, task_id, 3)
+            ours[f"{suite}/{task_id}"] = play(env, suite, task_id, 0)
+    assert ours == theirs
