@@ -93,3 +93,19 @@ def test_report_t4_appears_when_several_planners_ran(tmp_path):
     md_path, _ = write_report([a, b], out_dir=tmp_path / "both", baselines_dir=ROOT / "baselines")
     md = md_path.read_text()
     assert "T4. Planner variants" in md and "| hf " in md and "| scene " in md
+
+
+def test_report_of_a_recorded_run_labels_its_failures_and_links_its_videos(tmp_path):
+    """fixtures/runs/goal-planted: real episodes of the scripted policy without its place skill."""
+    import shutil
+
+    run = tmp_path / "goal-planted"
+    shutil.copytree(ROOT / "fixtures" / "runs" / "goal-planted", run)
+    failed = [json.loads(x)["case_id"] for x in (run / "episodes.jsonl").read_text().splitlines()]
+    (run / "videos.jsonl").write_text(json.dumps({"case_id": failed[0], "video": f"videos/{failed[0]}.mp4"}) + "\n")
+    md_path, html_path = write_report([run], out_dir=tmp_path / "report", baselines_dir=ROOT / "baselines")
+    md, page = md_path.read_text(), html_path.read_text()
+    assert "| libero_goal | none   |          8 |        8 |        8 |" in md  # 8 failed, 8 frozen
+    assert "| libero_goal | t01    | 0.0% [0.0, 49.0] n=4 |" in md  # 0/4 per task, with its interval
+    assert f"[{failed[0]}](../goal-planted/videos/{failed[0]}.mp4) (failure)" in md
+    assert f"href='../goal-planted/videos/{failed[0]}.mp4'" in page

@@ -212,3 +212,36 @@ def test_a_baseline_with_more_modes_serves_a_run_of_fewer(tmp_path):
     assert any("compared with scripted__scene__none+cleaned+raw+full+random+common_action__libero_goal__" in n
                and "(the same configuration" in n for n in result.notes)
     assert {c.mode for c in result.comparisons} == {"none", "cleaned"}
+
+
+FIXTURE_RUNS = ROOT / "fixtures" / "runs"
+
+
+def test_a_recorded_run_passes_strict_against_itself_and_a_planted_flip_fails(tmp_path):
+    """On real recorded episodes (fixtures/runs): the unchanged run passes --strict against the
+    baseline made from it; one outcome flipped in that baseline fails --strict, naming the case."""
+    import shutil
+
+    run = tmp_path / "goal-default"
+    shutil.copytree(FIXTURE_RUNS / "goal-default", run)
+    baselines = tmp_path / "baselines"
+    assert gate_run(run, baselines).missing  # the first gate writes the baseline and fails
+    assert not gate_run(run, baselines, GateSettings(strict=True)).failed
+    (path,) = (baselines / "recorded").glob("*.json")
+    doc = bl.read_baseline(path)
+    doc["episodes"][0]["success"] = not doc["episodes"][0]["success"]  # the planted flip
+    bl.write_baseline(path, doc)
+    strict = gate_run(run, baselines, GateSettings(strict=True))
+    e = doc["episodes"][0]
+    assert strict.failed and len(strict.flipped) == 1
+    assert f"libero_goal t{e['task_id']:02d} i{e['init_state']:02d} s7 [{e['mode']}]" in strict.flipped[0]
+    assert not gate_run(run, baselines).failed  # one flip is noise to the statistical gate
+
+
+def test_the_planted_recorded_run_regresses_against_the_default_configuration(tmp_path):
+    baselines = tmp_path / "baselines"
+    bl.update_from_run(FIXTURE_RUNS / "goal-default", baselines)
+    default_hash = json.loads((FIXTURE_RUNS / "goal-default" / "run.json").read_text())["config_hash"]
+    result = gate_run(FIXTURE_RUNS / "goal-planted", baselines, against=default_hash)
+    text = "\n".join(result.lines())
+    assert "REGRESSION libero_goal [none]: 100.0% -> 0.0%" in text and "policy_options: {} -> {'disabled_skills': 'place'}" in text

@@ -166,21 +166,27 @@ def _gated_bench(tmp_path, run_id, *extra):
 
 def test_gate_flags_a_planted_regression_and_passes_the_unchanged_rerun(tmp_path):
     """Real episodes: the first gated run writes its baseline and fails; the unchanged rerun
-    passes; the same cases with the scripted policy's place skill disabled fail the gate."""
+    passes with --strict (deterministic cases retrace their episodes); the same cases with the
+    scripted policy's place skill disabled are another configuration, gated against the first."""
     first = _gated_bench(tmp_path, "first")
     assert first.returncode == 1 and "MISSING BASELINE" in first.stdout, first.stdout[-3000:] + first.stderr[-2000:]
-    assert (tmp_path / "baselines" / "recorded" / "scripted__scene__none__libero_goal.json").exists()
+    (baseline,) = (tmp_path / "baselines" / "recorded").glob("scripted__scene__none__libero_goal__*.json")
+    digest = json.loads((tmp_path / "first" / "run.json").read_text())["config_hash"]
+    assert baseline.name.endswith(f"__{digest}.json")
     rerun = _gated_bench(tmp_path, "rerun")
     assert rerun.returncode == 0 and "gate: passed" in rerun.stdout, rerun.stdout[-3000:]
-    planted = _gated_bench(tmp_path, "planted", "--policy-option", "disabled_skills=place")
+    assert "kept their outcome on another trajectory" not in rerun.stdout  # every hash retraced
+    planted = _gated_bench(tmp_path, "planted", "--policy-option", "disabled_skills=place", "--gate-against", digest)
     assert planted.returncode == 1, planted.stdout[-3000:]
     assert "REGRESSION libero_goal [none]: 100.0% -> 0.0% (-100.0 points, n=8/8, 8 breaks vs 0 fixes" in planted.stdout
-    assert "policy options {'disabled_skills': 'place'} differ" in planted.stdout
+    assert "policy_options: {} -> {'disabled_skills': 'place'}" in planted.stdout
     gate = json.loads((tmp_path / "planted" / "gate.json").read_text())
     assert gate["failed"] and any(c["regressed"] and c["task_id"] is None for c in gate["comparisons"])
     frozen = [json.loads(x)["trajectory"] for x in (tmp_path / "planted" / "episodes.jsonl").read_text().splitlines()]
     assert all(t["tail_path_m"] < 0.01 for t in frozen)  # the arm stopped: labelled frozen
     assert "failure modes of 8 failed episodes: frozen 8" in planted.stdout
+    regen = _gated_bench(tmp_path, "regen", "--force-regen")
+    assert regen.returncode == 1 and "BASELINE REGENERATED" in regen.stdout  # a regeneration is never a green run
 
 
 def test_cameras_render_the_first_frame_then_stop_until_the_next_reset():

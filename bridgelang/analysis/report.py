@@ -13,6 +13,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,11 +53,11 @@ class Table:
                 f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>{note}</section>")
 
 
-def _cell(records: list[dict]) -> str:
+def _cell(records: list) -> str:
     return success_rate(records).percent() if records else "-"
 
 
-def paper_table(key: str, records: list[dict], published: dict, planners: list[str] | None = None) -> Table | None:
+def paper_table(key: str, records: list, published: dict, planners: list[str] | None = None) -> Table | None:
     """One of T1-T3 (rows = modes) or T4 (rows = planners, mode cleaned), ours then published."""
     suites = suites_of(records)
     if key == "T4":
@@ -88,7 +89,7 @@ def paper_table(key: str, records: list[dict], published: dict, planners: list[s
     return Table(key, title, headers, rows, note)
 
 
-def asymmetry_table(records: list[dict]) -> Table | None:
+def asymmetry_table(records: list) -> Table | None:
     rows = []
     for a in asymmetry(records):
         p = a.paired
@@ -101,7 +102,7 @@ def asymmetry_table(records: list[dict]) -> Table | None:
                   "break/fix", "exact McNemar p (two-sided)"], rows)
 
 
-def failure_table(records: list[dict]) -> Table:
+def failure_table(records: list) -> Table:
     rows = []
     suites = suites_of(records)
     for suite in suites + ([ALL] if len(suites) > 1 else []):
@@ -116,7 +117,7 @@ def failure_table(records: list[dict]) -> Table:
                  note="Thresholds: " + ", ".join(f"{k} = {v}" for k, v in t.items()))
 
 
-def per_task_table(records: list[dict]) -> Table:
+def per_task_table(records: list) -> Table:
     rows = []
     tasks = sorted({(r.suite, r.task_id) for r in records}, key=lambda k: (suites_of(records).index(k[0]), k[1]))
     modes = modes_of(records)
@@ -132,7 +133,7 @@ def gate_lines(run_dir: Path) -> list[str] | None:
     return json.loads(path.read_text())["lines"] if path.exists() else None
 
 
-def build_tables(records: list[dict], published: dict) -> list[Table]:
+def build_tables(records: list, published: dict) -> list[Table]:
     planners = sorted({r.planner for r in records})
     tables = [paper_table(k, records, published) for k in ("T1", "T2", "T3")]
     if len(planners) > 1:
@@ -141,11 +142,13 @@ def build_tables(records: list[dict], published: dict) -> list[Table]:
     return [t for t in tables if t is not None]
 
 
-def load_runs(run_dirs: list[Path], suites: list[str] | None = None) -> tuple[list[dict], list[dict]]:
+def load_runs(run_dirs: list[Path], suites: list[str] | None = None) -> tuple[list, list]:
     """The runs' records (only ``suites`` when given) and their run.json metadata."""
     records, metas = [], []
     for run_dir in run_dirs:
         meta, run = read_run(run_dir, need_meta=False)
+        for r in run:  # videos are indexed relative to their run: resolve them for any output folder
+            r.video = str(Path(run_dir) / r.video) if r.video else None
         records += run
         metas.append(meta or {"run_id": Path(run_dir).name})
     if suites:
@@ -170,24 +173,29 @@ def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_di
     gates = [g for g in (gate_lines(d) for d in run_dirs) if g]
     title = f"bridgelang report: {', '.join(m['run_id'] for m in metas)}"
     label = summary.labels(records)
-    md = _markdown(title, label, tables, plots, gates, metas, records)
-    page = _html(title, label, tables, plots, gates, metas, records)
+    videos = [(r.case_id, os.path.relpath(r.video, out_dir), r.succeeded) for r in sorted(records, key=lambda r: r.case)
+              if r.video]
+    md = _markdown(title, label, tables, plots, gates, metas, records, videos)
+    page = _html(title, label, tables, plots, gates, metas, records, videos)
     md_path, html_path = out_dir / "report.md", out_dir / "report.html"
     md_path.write_text(md)
     html_path.write_text(page)
     return md_path, html_path
 
 
-def _meta_block(metas: list[dict], records: list[dict]) -> str:
+def _meta_block(metas: list, records: list) -> str:
     versions = sorted({json.dumps(r.versions, sort_keys=True) for r in records})
-    keys = ("run_id", "commit", "config", "failure_mode_thresholds", "args")
+    keys = ("run_id", "commit", "config", "config_hash", "seeding", "failure_mode_thresholds", "args")
     return json.dumps({"runs": [{k: m.get(k) for k in keys} for m in metas],
                        "versions": [json.loads(v) for v in versions]}, indent=2, default=str)
 
 
-def _markdown(title, label, tables, plots, gates, metas, records) -> str:
+def _markdown(title, label, tables, plots, gates, metas, records, videos) -> str:
     parts = [f"# {title}", f"{label}. {len(records)} episodes."]
     parts += [t.markdown() for t in tables]
+    if videos:
+        parts.append("### Replay videos\n\n" + "\n".join(f"- [{case}]({path}) ({'success' if ok else 'failure'})"
+                                                        for case, path, ok in videos))
     for g in gates:
         parts.append("### Gate\n\n" + "\n".join(f"- {line}" for line in g))
     parts += [f"![{name}]({path.name})" for name, path in plots.items()]
@@ -200,9 +208,13 @@ CSS = ("body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-col
        "img{max-width:100%;border:1px solid #ddd;margin:.5em 0}pre{background:#f6f6f6;padding:1em;font-size:12px}")
 
 
-def _html(title, label, tables, plots, gates, metas, records) -> str:
+def _html(title, label, tables, plots, gates, metas, records, videos) -> str:
     body = [f"<h1>{html.escape(title)}</h1>", f"<p>{html.escape(label)}. {len(records)} episodes.</p>"]
     body += [t.html() for t in tables]
+    if videos:
+        body.append("<section id='videos'><h3>Replay videos</h3><ul>" + "".join(
+            f"<li><a href='{html.escape(path)}'>{html.escape(case)}</a> ({'success' if ok else 'failure'})</li>"
+            for case, path, ok in videos) + "</ul></section>")
     for g in gates:
         body.append("<section id='gate'><h3>Gate</h3><ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in g) + "</ul></section>")
     for name, path in plots.items():  # embedded: the file opens anywhere on its own

@@ -11,6 +11,7 @@ import hashlib
 import time
 import traceback
 from dataclasses import dataclass
+from datetime import datetime, timezone
 
 import numpy as np
 
@@ -41,7 +42,7 @@ def run_episode(env, policy, record: EpisodeRecord, protocol: Protocol, instruct
     first action: it plans, fills the record's plan fields and sets ``record.instruction``.
     ``on_step(env)``, when given, runs after the settle and after every step (a video recorder).
     """
-    record.started_at = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    record.started_at = datetime.now(timezone.utc).isoformat(timespec="milliseconds")
     record.scene_seed = record.case.scene_seed
     start = time.perf_counter()
     timers = {"sim": Timer(), "policy": Timer(), "plan": Timer()}
