@@ -27,6 +27,7 @@ runtime.prepare()
 def bare_loop(suite: str, task_ids: list[int], episodes: int) -> int:
     import numpy as np
 
+    from bridgelang.core.case import scene_seed
     from bridgelang.envs.libero_env import LiberoEnv
     from bridgelang.envs.protocol import SETTLE_ACTION, get_protocol
     from bridgelang.envs.suites import get_task
@@ -39,10 +40,11 @@ def bare_loop(suite: str, task_ids: list[int], episodes: int) -> int:
         env = LiberoEnv(task, cameras=False)
         policy = ScriptedPolicy()
         for init in range(episodes):
-            env.reset(init)
+            seed = scene_seed(suite, tid, init, 7)  # the harness seeds every reset from its case
+            env.reset(init, seed)
             for _ in range(protocol.settle_steps):
                 env.step(SETTLE_ACTION)
-            policy.reset(task.language, 7)
+            policy.reset(task.language, seed)
             for _ in range(protocol.max_steps_for(suite)):
                 env.step(np.asarray(policy.act(env.observation(task.language, privileged=True))))
                 if env.success():

@@ -245,3 +245,15 @@ def test_the_planted_recorded_run_regresses_against_the_default_configuration(tm
     result = gate_run(FIXTURE_RUNS / "goal-planted", baselines, against=default_hash)
     text = "\n".join(result.lines())
     assert "REGRESSION libero_goal [none]: 100.0% -> 0.0%" in text and "policy_options: {} -> {'disabled_skills': 'place'}" in text
+
+
+def test_the_shards_workflow_plays_valid_shards_and_merges_them():
+    import yaml
+
+    flow = yaml.safe_load((ROOT / ".github" / "workflows" / "shards.yml").read_text())
+    shard_steps = flow["jobs"]["shard"]["steps"]
+    play = next(s["run"] for s in shard_steps if "--shard" in s.get("run", ""))
+    assert "--shard ${{ matrix.shard }}/4" in play and flow["jobs"]["shard"]["strategy"]["matrix"]["shard"] == [0, 1, 2, 3]
+    merge_steps = [s.get("run", "") for s in flow["jobs"]["merge"]["steps"]]
+    assert any(r.startswith(".venv/bin/bridgelang merge shards/shard-*") for r in merge_steps)
+    assert any("bridgelang gate reports/merged" in r for r in merge_steps)

@@ -1,13 +1,12 @@
 # Nightly regression gate for a user's CI: plays libero_goal on the embedded default (scripted
-# reference policy + scene planner) and gates it against the committed recorded baseline
-# (baselines/recorded/scripted__scene__none+cleaned__libero_goal.json). The job fails on a
-# significant regression (exact McNemar on paired cases, Holm-corrected, minimum effect 5 points)
-# or on an error rate above 2%. Not --strict: the scripted policy is deterministic but LIBERO is
-# not quite - every reset re-samples the fixtures' positions (stove, cabinet: about 1 cm) from the
-# global RNG and the previous placement, so a case replays with slightly different fixtures
-# depending on how many resets its env has done (step counts differ, outcomes rarely).
+# reference policy + scene planner) and gates it against the committed recorded baseline of its
+# configuration (baselines/recorded/scripted__scene__none+cleaned__libero_goal__<config hash>.json).
+# The job fails on a significant regression (exact McNemar on paired cases, Holm-corrected,
+# minimum effect 5 points), on an error rate above 2%, and - --strict - on any flipped episode:
+# every reset is seeded from its case, so a deterministic policy replays each case exactly.
 # To gate a VLA instead, change --policy/--planner and commit that configuration's baseline first
-# (a missing baseline is written by the first gated run, which fails on purpose).
+# (a missing baseline is written by the first gated run, which fails on purpose); a stochastic
+# policy drops --strict.
 name: nightly-gate
 
 on:
@@ -38,7 +37,7 @@ jobs:
         run: make setup
       - name: Play libero_goal and gate it
         run: >
-          .venv/bin/pytest bench -k libero_goal -n 2 --gate
+          .venv/bin/pytest bench -k libero_goal -n 2 --gate --strict
           --run-id nightly-${{ github.run_id }}
       - name: Report
         if: always()

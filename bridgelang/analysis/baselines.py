@@ -189,7 +189,9 @@ def diff_baselines(old: dict | None, new: dict) -> dict:
     return {"added": sorted(b.keys() - a.keys()), "removed": sorted(a.keys() - b.keys()),
             "flipped": sorted((k, b[k]["success"]) for k in shared if a[k]["success"] != b[k]["success"]),
             "retraced": sorted(k for k in shared if a[k]["success"] == b[k]["success"]
-                               and a[k].get("trajectory_hash") != b[k].get("trajectory_hash"))}
+                               and a[k].get("trajectory_hash") and b[k].get("trajectory_hash")
+                               and a[k]["trajectory_hash"] != b[k]["trajectory_hash"]),
+            "unhashed": sum(1 for k in shared if not a[k].get("trajectory_hash"))}
 
 
 def diff_text(path: Path, diff: dict, old_path: Path | None = None) -> str:
@@ -199,6 +201,7 @@ def diff_text(path: Path, diff: dict, old_path: Path | None = None) -> str:
     against = f" (against {old_path.name})" if old_path is not None and old_path != path else ""
     return (f"{path}{against}: {len(diff['added'])} episodes added, {len(diff['removed'])} removed, "
             f"{len(diff['flipped'])} flipped, {len(diff['retraced'])} same outcome on another trajectory"
+            + (f" ({diff['unhashed']} old episodes had no trajectory hash to compare)" if diff.get("unhashed") else "")
             + (f"; flipped: {flips}{more}" if flips else ""))
 
 
