@@ -38,7 +38,7 @@ def write_run(root: Path, run_id: str, outcome, config=CONFIG, tasks=range(10), 
 
 
 def run_config(config=CONFIG) -> RunConfig:
-    return RunConfig(**{k: config[k] for k in ("policy", "planner", "protocol", "policy_options", "planner_options")})
+    return RunConfig.from_record(config)
 
 
 def baseline_file(baselines: Path, config=CONFIG) -> Path:

@@ -218,10 +218,9 @@ def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: Gate
 
 
 def _config_note(doc: dict, meta: dict, key) -> str:
-    theirs = doc["config"].get("run") or {}
-    mine = meta.get("run_config") or {}
-    changed = [f"{k}: {theirs.get(k)!r} -> {mine.get(k)!r}" for k in sorted(set(theirs) | set(mine))
-               if theirs.get(k) != mine.get(k)]
+    from bridgelang.core.config import record_differences
+
+    changed = record_differences(doc["config"].get("run") or {}, meta.get("run_config") or {})
     if doc["config"].get("config_hash") == key.config_hash:
         return f" (the same configuration; modes {'+'.join(doc['config']['modes'])})"
     return f" (another configuration, {doc['config'].get('config_hash')}: " + ("; ".join(changed) or "differences not recorded") + ")"

@@ -57,9 +57,18 @@ class RunConfig:
 
     def differences(self, other: dict) -> list[str]:
         """What differs from another run's recorded ``as_record()``, one line per field."""
-        mine = self.as_record()
-        return [f"{k}: {other.get(k)!r} -> {mine.get(k)!r}" for k in sorted(set(mine) | set(other))
-                if mine.get(k) != other.get(k)]
+        return record_differences(other, self.as_record())
+
+    @classmethod
+    def from_record(cls, record: dict) -> "RunConfig":
+        """The configuration a run.json's ``run_config`` names, on this machine's simulator."""
+        return cls(**{k: record[k] for k in ("policy", "planner", "protocol")},
+                   policy_options=record.get("policy_options", {}), planner_options=record.get("planner_options", {}))
+
+
+def record_differences(old: dict, new: dict) -> list[str]:
+    """``field: old -> new`` for every field of two recorded RunConfigs that differs."""
+    return [f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
 
 
 @dataclass(frozen=True)

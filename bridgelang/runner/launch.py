@@ -54,7 +54,8 @@ def launch(bench_args: list[str], *, shards: int, run_id: str, reports_dir: Path
     root = Path(root or Path(__file__).resolve().parents[2])
     folder = reports_dir / run_id / "launch"
     ex = submitit.AutoExecutor(folder=str(folder), cluster=None if executor == "slurm" else "local")
-    ex.update_parameters(timeout_min=int((slurm or {}).pop("timeout_min", 24 * 60)), **(slurm or {}))
+    params = {"timeout_min": 24 * 60, **(slurm or {})}
+    ex.update_parameters(**params)
     jobs_spec = [ShardJob(str(root), tuple(bench_args), shard_run_id(run_id, i, shards), str(reports_dir), f"{i}/{shards}")
                  for i in range(shards)]
     with ex.batch():

@@ -105,7 +105,7 @@ class Replayer:
         self.run_dir = Path(run_dir)
         self.meta, records = read_run(self.run_dir)
         self.records = {r.case_id: r for r in records}  # a case recorded twice: its last record
-        self.run_config = _run_config(self.meta)
+        self.run_config = RunConfig.from_record(self.meta["run_config"])
         self.notes = []
         if self.run_config.hash != self.meta.get("config_hash"):
             self.notes.append(f"note: replaying under config {self.run_config.hash}, the run recorded "
@@ -131,12 +131,6 @@ class Replayer:
 
     def close(self) -> None:
         self.session.close()
-
-
-def _run_config(meta: dict) -> RunConfig:
-    rc = meta["run_config"]
-    return RunConfig(policy=rc["policy"], planner=rc["planner"], protocol=rc["protocol"],
-                     policy_options=rc.get("policy_options", {}), planner_options=rc.get("planner_options", {}))
 
 
 def _planner_info(run: RunConfig):
