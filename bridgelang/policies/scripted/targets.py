@@ -8,6 +8,7 @@ from bridgelang.policies.scripted.grounding import (
     BESIDE_OFFSET,
     PART_WORDS,
     RIGHT,
+    GroundingError,
     Place,
     ground_object,
     singular,
@@ -46,7 +47,7 @@ def _fixture_place(scene, relation: str, phrase: str, fixture: str) -> Place:
         inner = [s for s in sites if not s.endswith("_side")]
         site = next((s for s in inner if all(p in s.split("_") for p in parts)), None)
     if site is None:
-        raise ValueError(f"no region of {fixture} fits {relation!r} {phrase!r}; regions: {', '.join(sites)}")
+        raise GroundingError(f"no region of {fixture} fits {relation!r} {phrase!r}; regions: {', '.join(sites)}")
     pos = scene.site_pos(site)
     level = next((p for p in ("top", "middle", "bottom") if p in site.split("_")), None)
     if relation == "in" and level and scene.has_joint(f"{fixture}_{level}_level"):
