@@ -27,8 +27,16 @@ from bridgelang.core.errors import BackendUnavailable
 from bridgelang.core.record import versions
 from bridgelang.envs.suites import MAIN_SUITES, n_init_states, tasks
 from bridgelang.registry import UnknownNameError
-from bridgelang.runner.store import (RECORDS, git_commit, new_run_id, read_meta, read_records, recorded_case_ids,
-                                     repair_torn_tail, write_meta)
+from bridgelang.runner.store import (
+    RECORDS,
+    git_commit,
+    new_run_id,
+    read_meta,
+    read_records,
+    recorded_case_ids,
+    repair_torn_tail,
+    write_meta,
+)
 
 RUN_ID_KEY = "bridgelang_run_id"
 VIDEO_CHOICES = ("none", "failures", "all")
@@ -105,6 +113,7 @@ def pytest_configure(config):
     run_dir = _run_dir(config)
     if resume:
         meta = _resumable(run_dir, bench)
+        config._bridgelang_resumed = len(recorded_case_ids(run_dir))  # the controller collects nothing under xdist
         meta.setdefault("resumed", []).append({"at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "commit": git_commit(),
                                                "args": list(config.invocation_params.args)})
     else:
@@ -198,7 +207,6 @@ def pytest_collection_modifyitems(config, items):
     if skipped:
         config.hook.pytest_deselected(items=skipped)
         items[:] = keep
-    config._bridgelang_resumed = len(skipped)
 
 
 @pytest.fixture(scope="session")

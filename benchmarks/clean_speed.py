@@ -20,8 +20,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bridgelang.text.clean import clean_plan  # noqa: E402
 from bridgelang.text.fuse import fuse  # noqa: E402
-from bridgelang.text.plan import Plan, PlanObject, Relation, Subgoal, render  # noqa: E402
 from bridgelang.text.lenient import parse_lenient  # noqa: E402
+from bridgelang.text.plan import Plan, PlanObject, Relation, Subgoal, render  # noqa: E402
 
 OBJECTS = ["black_bowl", "plate", "ramekin", "cookie_box", "wine_bottle", "cream_cheese", "basket", "moka_pot"]
 VERBS = ["grasp", "place", "pick up", "open", "close", "push", "turn on"]

@@ -171,8 +171,8 @@ def _plan(args) -> int:
     from bridgelang.core.case import scene_seed
     from bridgelang.envs.protocol import get_protocol
     from bridgelang.envs.suites import check_suite, tasks
-    from bridgelang.runner.instruct import first_frame
     from bridgelang.planners.cache import PlanCache
+    from bridgelang.runner.instruct import first_frame
     from bridgelang.runner.rollout import reset_and_settle
 
     suite = check_suite(args.suite)

@@ -4,8 +4,8 @@ import pytest
 
 from bridgelang.text.clean import CleanConfig, clean_text
 from bridgelang.text.fuse import check_modes, common_action_string, control_rng, fuse, random_string
-from bridgelang.text.plan import PlanError, parse_strict
 from bridgelang.text.lenient import parse_lenient
+from bridgelang.text.plan import PlanError, parse_strict
 from bridgelang.text.prompt import DEFAULT_PROMPT, PlannerPrompt
 
 GOOD = ("<objects> bowl:black:1 </objects> <relations> bowl:on:plate </relations> "

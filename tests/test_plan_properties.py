@@ -7,9 +7,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from bridgelang.text.clean import clean_plan, clean_text
-from bridgelang.text.fuse import MODES, _END, fuse
-from bridgelang.text.plan import PlanError, parse_strict, render
+from bridgelang.text.fuse import _END, MODES, fuse
 from bridgelang.text.lenient import parse_lenient
+from bridgelang.text.plan import PlanError, parse_strict, render
 from tests.strategies import adversarial, plans, tasks
 
 LEADING_NUMBER = re.compile(r"^\s*(step\s*)?\d+\s*[:.)]?(\s|$)", re.I)

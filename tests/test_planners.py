@@ -19,10 +19,10 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("transformers")
 
-from tests import tiny_qwen  # noqa: E402
 from bridgelang.planners import PLANNERS  # noqa: E402
 from bridgelang.planners.cache import PlanCache  # noqa: E402
 from bridgelang.planners.openai_chat import OpenAIPlanner  # noqa: E402
+from tests import tiny_qwen  # noqa: E402
 
 TASK = "put the bowl on the plate"
 

@@ -3,8 +3,8 @@ import pytest
 from bridgelang.core.case import Case, scene_seed
 from bridgelang.core.config import BenchConfig, RunConfig
 from bridgelang.envs.protocol import SETTLE_ACTION, get_protocol
-from bridgelang.text.fuse import check_modes, fuse
 from bridgelang.registry import Registry, UnknownNameError
+from bridgelang.text.fuse import check_modes, fuse
 
 
 def test_registry_builds_lazy_targets_and_names_unknown_ones():

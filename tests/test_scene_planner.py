@@ -2,8 +2,8 @@
 
 import pytest
 
-from bridgelang.text.clean import clean_text
 from bridgelang.planners.scene import colour_of, subgoals_for
+from bridgelang.text.clean import clean_text
 
 
 @pytest.mark.parametrize("task, expected", [

@@ -2,10 +2,10 @@ import json
 
 import pytest
 
-from bridgelang.core.record import EpisodeRecord, versions
-from bridgelang.runner.store import append_record, read_records
 from bridgelang.analysis.stats import Rate, wilson
 from bridgelang.analysis.summary import labels, rates_by, suite_mode_table
+from bridgelang.core.record import EpisodeRecord, versions
+from bridgelang.runner.store import append_record, read_records
 
 
 def test_wilson_matches_known_values():

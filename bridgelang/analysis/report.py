@@ -22,8 +22,8 @@ from tabulate import tabulate
 from bridgelang.analysis import baselines as bl
 from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS, FAILURE_MODES, failure_counts
 from bridgelang.analysis.pairs import ALL, asymmetry, ratio_text, success_rate
-from bridgelang.runner.store import read_run
 from bridgelang.analysis.summary import modes_of, suites_of
+from bridgelang.runner.store import read_run
 
 LAYOUTS = {  # table -> (title, our modes in row order)
     "T1": ("Overall performance by suite", ("none", "cleaned")),

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bridgelang.text.plan import Finding, Plan
 from bridgelang.text.lenient import parse_lenient
+from bridgelang.text.plan import Finding, Plan
 
 STATUSES = ("ok", "degenerate", "error")
 

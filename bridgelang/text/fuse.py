@@ -18,10 +18,10 @@ import hashlib
 import random
 import string
 
-from bridgelang.text.clean import CleanConfig, clean_plan
-from bridgelang.text.plan import Plan, render
 from bridgelang.core.case import MODES
 from bridgelang.registry import check_name
+from bridgelang.text.clean import CleanConfig, clean_plan
+from bridgelang.text.plan import Plan, render
 
 PLAN_MODES = MODES[1:]
 COMMON_ACTIONS = ("take", "place", "put", "move", "pick", "push", "lift", "open", "close", "turn", "grasp", "drop")

@@ -7,9 +7,8 @@ fingers, so a cabinet wall or a neighbouring bowl does not block the hand.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import logging
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -14,13 +14,12 @@ import numpy as np
 from bridgelang.core.errors import Refusal
 from bridgelang.policies import PolicyInfo
 from bridgelang.policies.scripted import articulated as art
-from bridgelang.policies.scripted import clearing, enclosed
+from bridgelang.policies.scripted import clearing, enclosed, push
 from bridgelang.policies.scripted import motion as m
-from bridgelang.policies.scripted import push
 from bridgelang.policies.scripted import skills as sk
 from bridgelang.policies.scripted.grounding import GroundingError, candidates, ground_object
-from bridgelang.text.grammar import LanguageError, Skill, compile_instruction, split_instruction
 from bridgelang.policies.scripted.targets import resolve_place
+from bridgelang.text.grammar import LanguageError, Skill, compile_instruction, split_instruction
 
 IDLE = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
 
