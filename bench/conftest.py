@@ -253,7 +253,7 @@ def _gate(session, config, run_dir: Path) -> None:
             return
     # --strict is pytest's own flag (it also turns on pytest's strict mode); with --gate it fails on any flip
     settings = GateSettings(strict=bool(config.getoption("strict")))
-    result = gate_run(run_dir, baselines_dir, settings, force_regen=regen, against=against)
+    result = gate_run(run_dir, baselines_dir, settings, force_regen=regen, against=against, write_missing=enforce or regen)
     save_gate(result, run_dir)
     lines = result.lines()
     if not (enforce or regen):

@@ -257,3 +257,10 @@ def test_the_shards_workflow_plays_valid_shards_and_merges_them():
     merge_steps = [s.get("run", "") for s in flow["jobs"]["merge"]["steps"]]
     assert any(r.startswith(".venv/bin/bridgelang merge shards/shard-*") for r in merge_steps)
     assert any("bridgelang gate reports/merged" in r for r in merge_steps)
+
+
+def test_the_informational_gate_writes_no_missing_baseline(tmp_path):
+    baselines = tmp_path / "baselines"
+    result = gate_run(write_run(tmp_path, "first", usual), baselines, write_missing=False)
+    assert not result.missing and not (baselines / "recorded").exists()
+    assert any("no baseline of this configuration" in n for n in result.notes)

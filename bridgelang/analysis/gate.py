@@ -177,13 +177,14 @@ def flipped_episodes(base: list, run: list) -> list[str]:
 
 
 def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: GateSettings = GateSettings(),
-             force_regen: bool = False, against: str | None = None) -> GateResult:
+             force_regen: bool = False, against: str | None = None, write_missing: bool = True) -> GateResult:
     """Gate a recorded run (``reports/<run-id>``) against the recorded baselines of its configuration
     (its config hash), or of the configuration ``against`` names.
 
     A configuration without a baseline gets one written from this run, and the gate fails, so
     that a baseline is never created silently. ``force_regen`` overwrites the baselines instead,
     reports what changed, and fails too: a regeneration is never a green run by accident.
+    ``write_missing=False`` (the bench's verdict without --gate) only notes a missing baseline.
     """
     from bridgelang.runner.store import read_run
 
@@ -201,6 +202,9 @@ def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: Gate
             if against:
                 raise bl.BaselineError(f"no baseline of configuration {against} for {key.suite} with modes "
                                        f"{'+'.join(key.modes)} in {Path(baselines_dir) / 'recorded'}")
+            if not write_missing:
+                result.notes.append(f"{key.suite}: no baseline of this configuration ({key.filename()}); not gated")
+                continue
             bl.regenerate(own, key, run, meta)
             result.missing.append(f"no baseline for {key.filename()}; wrote {own} from run {meta['run_id']} "
                                   "(review and commit it, then rerun)")
