@@ -25,6 +25,7 @@ import pytest
 from bridgelang.core.config import DEFAULT_EPISODES, DEFAULT_SEED, BenchConfig, key_values
 from bridgelang.core.errors import BackendUnavailable
 from bridgelang.core.record import versions
+from bridgelang.envs.protocol import DEFAULT_SIM, SIM_PATHS
 from bridgelang.envs.suites import MAIN_SUITES, n_init_states, tasks
 from bridgelang.registry import UnknownNameError
 from bridgelang.runner.store import (
@@ -58,6 +59,8 @@ def pytest_addoption(parser):
     g.addoption("--seeds", default=str(DEFAULT_SEED), help="seeds, e.g. 7,8,9 (default 7)")
     g.addoption("--suites", default=",".join(MAIN_SUITES), help="suites, comma-separated (`bridgelang suites` lists them)")
     g.addoption("--protocol", default="openvla", help="evaluation protocol: openvla or lerobot")
+    g.addoption("--sim", default=DEFAULT_SIM,
+                help=f"simulator path: {', '.join(SIM_PATHS)} (default {DEFAULT_SIM}; stock is robosuite's own step)")
     g.addoption("--run-id", default=None, help="run id (default: timestamp + random)")
     g.addoption("--resume", default=None, metavar="RUN_ID",
                 help="continue run RUN_ID: skip the cases it has recorded; refused if the configuration changed")
@@ -82,7 +85,7 @@ def _bench_config(config) -> BenchConfig:
             config._bridgelang_bench = BenchConfig.from_options(
                 suites=o("--suites"), modes=o("--modes"), episodes=o("--episodes"),
                 init_states=o("--init-states"), seeds=o("--seeds"), policy=o("--policy"),
-                planner=o("--planner"), protocol=o("--protocol"),
+                planner=o("--planner"), protocol=o("--protocol"), sim=o("--sim"),
                 planner_options=key_values(o("--planner-option")),
                 policy_options=key_values(o("--policy-option"), "--policy-option"),
             )

@@ -15,6 +15,8 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+from bridgelang.envs.protocol import DEFAULT_SIM, SIM_PATHS
+
 
 def _tasks(args) -> int:
     from bridgelang.envs.suites import check_suite, tasks
@@ -185,7 +187,7 @@ def _plan(args) -> int:
 
     with tqdm(total=len(tasks(suite)) * args.episodes, desc=f"plans {suite}", unit="plan") as bar:
         for task in tasks(suite):
-            with LiberoEnv(task, cameras=info.needs_image, camera_size=protocol.camera_size) as env:
+            with LiberoEnv(task, cameras=info.needs_image, camera_size=protocol.camera_size, sim=args.sim) as env:
                 for init in range(args.episodes):
                     reset_and_settle(env, init, scene_seed(suite, task.task_id, init, args.seed), protocol)
                     image, scene = first_frame(env, info, task.language)
@@ -256,6 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cache", default="reports/plan_cache.sqlite", help="the bench's plan cache")
     p.add_argument("--protocol", default="openvla")
     p.add_argument("--seed", type=int, default=7, help="the cases' seed, which seeds their scenes (default 7)")
+    p.add_argument("--sim", default=DEFAULT_SIM, choices=list(SIM_PATHS), help="simulator path, as the bench's --sim")
     _planner_args(p)
     p.set_defaults(func=_plan)
     p = sub.add_parser("serve-planner", help="serve a planner on an OpenAI-compatible /v1/chat/completions route")

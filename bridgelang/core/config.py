@@ -4,7 +4,8 @@ it plays (``BenchConfig``).
 Both check themselves on construction, so an unknown suite, mode, policy or planner fails at
 collection with the list of valid names, before any simulator starts. The config hash names
 exactly what makes two runs' episodes comparable: policy and its options, planner and its
-options, the protocol (seeding rule included) and the simulator packages' versions. Resuming,
+options, the protocol (seeding rule included), the simulator path and the simulator packages'
+versions. Resuming,
 merging and baselines are keyed by it.
 """
 
@@ -16,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 
 from bridgelang.core.case import MAIN_SUITES, Case
 from bridgelang.core.record import SIMULATOR_PACKAGES, versions
-from bridgelang.envs.protocol import get_protocol
+from bridgelang.envs.protocol import DEFAULT_SIM, check_sim, get_protocol
 from bridgelang.envs.suites import N_INIT_STATES, check_suite
 from bridgelang.planners import PLANNERS
 from bridgelang.policies import POLICIES
@@ -41,8 +42,10 @@ class RunConfig:
     policy_options: dict = field(default_factory=dict)  # e.g. {"disabled_skills": "push"} (scripted)
     planner_options: dict = field(default_factory=dict)  # e.g. {"model_path": ...} (hf)
     simulator: dict = field(default_factory=simulator_versions)
+    sim: str = DEFAULT_SIM  # the simulator path (envs.protocol.SIM_PATHS)
 
     def __post_init__(self):
+        check_sim(self.sim)
         POLICIES.check(self.policy)
         PLANNERS.check(self.planner)
         get_protocol(self.protocol)
@@ -52,7 +55,10 @@ class RunConfig:
 
     @property
     def hash(self) -> str:
-        text = json.dumps(self.as_record(), sort_keys=True, default=str)
+        record = self.as_record()
+        if record["sim"] == "stock":  # the path every run before the others existed used: their hashes stay
+            del record["sim"]
+        text = json.dumps(record, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:12]
 
     def differences(self, other: dict) -> list[str]:
@@ -63,7 +69,8 @@ class RunConfig:
     def from_record(cls, record: dict) -> "RunConfig":
         """The configuration a run.json's ``run_config`` names, on this machine's simulator."""
         return cls(**{k: record[k] for k in ("policy", "planner", "protocol")},
-                   policy_options=record.get("policy_options", {}), planner_options=record.get("planner_options", {}))
+                   policy_options=record.get("policy_options", {}), planner_options=record.get("planner_options", {}),
+                   sim=record.get("sim", "stock"))
 
 
 def record_differences(old: dict, new: dict) -> list[str]:
@@ -111,14 +118,14 @@ class BenchConfig:
 
     @classmethod
     def from_options(cls, *, suites, modes, episodes, init_states, seeds, policy, planner, protocol,
-                     planner_options=None, policy_options=None):
+                     planner_options=None, policy_options=None, sim=DEFAULT_SIM):
         if init_states:
             states = tuple(_ints(init_states, "--init-states"))
         else:
             if episodes < 1 or episodes > N_INIT_STATES:
                 raise ValueError(f"--episodes must be 1..{N_INIT_STATES}, got {episodes}")
             states = tuple(range(episodes))
-        run = RunConfig(policy=policy, planner=planner, protocol=protocol,
+        run = RunConfig(policy=policy, planner=planner, protocol=protocol, sim=sim,
                         policy_options=dict(policy_options or {}), planner_options=dict(planner_options or {}))
         return cls(suites=tuple(s.strip() for s in suites.split(",") if s.strip()), modes=check_modes(modes),
                    init_states=states, seeds=tuple(_ints(seeds, "--seeds")), run=run)
@@ -140,7 +147,7 @@ class BenchConfig:
         run = self.run.as_record()
         return {"suites": list(self.suites), "modes": list(self.modes), "init_states": list(self.init_states),
                 "seeds": list(self.seeds), **{k: run[k] for k in ("policy", "planner", "protocol", "policy_options",
-                                                                  "planner_options")}}
+                                                                  "planner_options", "sim")}}
 
 
 def _ints(text: str, option: str) -> list[int]:

@@ -68,6 +68,7 @@ class EpisodeRecord:
     planner: str = ""
     planner_kind: str = ""
     protocol: str = ""
+    sim: str = "stock"  # the simulator path (envs.protocol.SIM_PATHS); records older than the others are stock
     max_steps: int = 0
     # the outcome
     success: bool = False  # the environment's own check_success

@@ -13,6 +13,11 @@ Cameras are built only when the policy or the planner needs images: without them
 roughly 15x faster on a CPU. With cameras the protocol's agentview + wrist views are rendered at
 256x256 and rotated 180 degrees (MuJoCo renders upside down). ``set_cameras(False)`` stops the
 rendering until the next reset: a planner needs only the first frame.
+
+``sim`` picks how a step is simulated (``envs.protocol.SIM_PATHS``): robosuite's own
+``env.step`` (``stock``), or ``envs.fast_step``'s loop over the same physics (``fast``, the
+default; ``exact``, bit-identical to stock). The fast loop is bound again after every reset,
+since a hard reset rebuilds the model.
 """
 
 from __future__ import annotations
@@ -24,6 +29,8 @@ import numpy as np
 
 from bridgelang.core.observation import Observation
 from bridgelang.envs import runtime
+from bridgelang.envs.fast_step import READ_OBSERVABLES, FastStepper
+from bridgelang.envs.protocol import DEFAULT_SIM, check_sim
 from bridgelang.envs.scene import SceneView
 from bridgelang.envs.suites import TaskSpec, init_states
 
@@ -38,7 +45,8 @@ def seed_global_random(seed: int) -> None:
 
 class LiberoEnv:
     def __init__(self, task: TaskSpec, *, cameras: bool, camera_size: int = 256, env_seed: int = 0,
-                 camera_names: tuple[str, ...] = CAMERAS):
+                 camera_names: tuple[str, ...] = CAMERAS, sim: str = DEFAULT_SIM):
+        check_sim(sim)
         runtime.prepare()
         from libero.libero.envs.env_wrapper import ControlEnv
 
@@ -55,6 +63,8 @@ class LiberoEnv:
         self._scene: SceneView | None = None
         self._raw: dict = {}
         self._rendering = cameras
+        self.sim = sim
+        self._stepper = None
 
     @property
     def n_init_states(self) -> int:
@@ -71,6 +81,10 @@ class LiberoEnv:
         self._env.reset()
         self._raw = self._env.set_init_state(self._init_states[init_state])
         self._scene = SceneView(self._env)  # hard resets rebuild the model: ids may change
+        if self.sim != "stock":
+            self._stepper = FastStepper(self._env.env, self.sim,
+                                        read=READ_OBSERVABLES + tuple(f"{n}_image" for n in self.camera_names))
+        self._stepped = False
 
     def set_cameras(self, on: bool) -> None:
         """Render the cameras at every step (on) or not at all (off) until the next reset."""
@@ -84,9 +98,16 @@ class LiberoEnv:
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (7,) or not np.all(np.isfinite(action)):
             raise ValueError(f"action must be 7 finite numbers, got {action!r}")
-        self._raw, _reward, _done, _info = self._env.step(np.clip(action, -1.0, 1.0))
+        action = np.clip(action, -1.0, 1.0)
+        if self._stepper is None:
+            self._raw, _reward, _done, _info = self._env.step(action)
+        else:
+            self._raw = {**self._raw, **self._stepper.step(action)}
+        self._stepped = True
 
     def success(self) -> bool:
+        if self._stepper is not None and self._stepped:
+            return self._stepper.success
         return bool(self._env.check_success())
 
     def state_digest(self) -> bytes:

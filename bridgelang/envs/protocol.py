@@ -20,6 +20,20 @@ from bridgelang.registry import check_name
 
 SETTLE_ACTION = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0)
 
+# How a control step is simulated (``envs/fast_step.py``). Same model, timestep, substeps,
+# controller law and torques given the same state on every path; they differ in how often the
+# contact constraints are solved per 2 ms substep.
+SIM_PATHS = {
+    "fast": "one constraint solve per substep (mj_step1 / controller / mj_step2), no robosuite Python",
+    "exact": "robosuite's three solves per substep, no robosuite Python: bit-identical to stock",
+    "stock": "robosuite's own env.step",
+}
+DEFAULT_SIM = "fast"
+
+
+def check_sim(name: str) -> str:
+    return check_name("simulator path", name, list(SIM_PATHS))
+
 _OPENVLA_MAX_STEPS = {
     "libero_spatial": 220,
     "libero_object": 280,

@@ -25,8 +25,8 @@ from bridgelang.runner.store import RECORDS, append_record
 class EnvPool:
     """Holds at most one env: the current task's."""
 
-    def __init__(self, cameras: bool, camera_size: int, env_seed: int, camera_names=None):
-        self.cameras, self.camera_size, self.env_seed = cameras, camera_size, env_seed
+    def __init__(self, cameras: bool, camera_size: int, env_seed: int, camera_names=None, sim: str = "fast"):
+        self.cameras, self.camera_size, self.env_seed, self.sim = cameras, camera_size, env_seed, sim
         self.camera_names = camera_names
         self._key, self._env = None, None
         self.built = 0
@@ -37,7 +37,7 @@ class EnvPool:
             from bridgelang.envs.libero_env import CAMERAS, LiberoEnv
 
             self._env = LiberoEnv(task, cameras=self.cameras, camera_size=self.camera_size, env_seed=self.env_seed,
-                                  camera_names=self.camera_names or CAMERAS)
+                                  camera_names=self.camera_names or CAMERAS, sim=self.sim)
             self._key = task.key
             self.built += 1
         return self._env
@@ -72,7 +72,8 @@ class BenchSession:
         self.planner = planner if planner is not None else build_planner(self.run_config, plan_cache)
         if cameras is None:
             cameras = self.policy.info.needs_cameras or self.planner.info.needs_image
-        self.envs = EnvPool(cameras, self.protocol.camera_size, self.protocol.env_seed, camera_names)
+        self.envs = EnvPool(cameras, self.protocol.camera_size, self.protocol.env_seed, camera_names,
+                            sim=self.run_config.sim)
         self.config_hash = self.run_config.hash
 
     def play(self, case: Case, on_step=None) -> EpisodeRecord:
@@ -98,7 +99,7 @@ class BenchSession:
             run_id=self.run_id, config_hash=self.config_hash, task=task.language,
             instruction=task.language,  # the Instructor fuses the plan in on the first frame
             policy=info.name, policy_kind=info.kind, planner=pinfo.name, planner_kind=pinfo.kind,
-            protocol=self.protocol.name, max_steps=self.protocol.max_steps_for(case.suite), versions=versions(),
+            protocol=self.protocol.name, sim=self.run_config.sim, max_steps=self.protocol.max_steps_for(case.suite), versions=versions(),
         )
 
     def close(self) -> None:
