@@ -61,10 +61,10 @@ class FastStepper:
         import mujoco
         from robosuite.controllers.osc import OperationalSpaceController
 
-        from bridgelang.envs.osc_kernel import kernels
+        from bridgelang.envs import osc_kernel
 
         self._mj = mujoco
-        self._read_state, self._torques = kernels()
+        self._read_state, self._torques = osc_kernel.read_state, osc_kernel.torques
         env = self.env
         if len(env.robots) != 1:
             raise UnsupportedEnv(f"the fast stepper drives one robot, this env has {len(env.robots)}")

@@ -11,61 +11,61 @@ when it runs as robosuite's object graph.
 
 from __future__ import annotations
 
-import functools
+import numba
+import numpy as np
+from robosuite.utils.control_utils import (
+    nullspace_torques,
+    opspace_matrices,
+    orientation_error,
+)
 
+# Compiled once per machine into __pycache__ (numba's cache=True), then loaded in ~0.1 s; this
+# module is imported only when a fast stepper is bound.
 
-@functools.cache
-def kernels():
-    import numba
-    import numpy as np
-    from robosuite.utils.control_utils import nullspace_torques, opspace_matrices, orientation_error
+@numba.njit(cache=True)
+def read_state(site_xpos, site_xmat, qpos, qvel, jacp, jacr, full_mass, qpos_index, qvel_index,
+               ee_pos, ee_ori_mat, ee_vel, joint_pos, joint_vel, j_pos, j_ori, j_full, mass):
+    """Controller.update after its forward pass, into preallocated buffers. The Jacobians and
+    the mass matrix are Fortran-ordered, as robosuite's column indexing leaves them: the
+    layout picks which BLAS and LAPACK paths ``opspace_matrices`` takes, and so its bits."""
+    ee_pos[:] = site_xpos
+    ee_ori_mat[:, :] = site_xmat.reshape((3, 3))
+    ee_vel[0:3] = np.dot(jacp, qvel)
+    ee_vel[3:6] = np.dot(jacr, qvel)
+    for k in range(qpos_index.shape[0]):
+        joint_pos[k] = qpos[qpos_index[k]]
+    for k in range(qvel_index.shape[0]):
+        joint_vel[k] = qvel[qvel_index[k]]
+        j_pos[:, k] = jacp[:, qvel_index[k]]
+        j_ori[:, k] = jacr[:, qvel_index[k]]
+        j_full[0:3, k] = jacp[:, qvel_index[k]]
+        j_full[3:6, k] = jacr[:, qvel_index[k]]
+        for r in range(qvel_index.shape[0]):
+            mass[r, k] = full_mass[qvel_index[r], qvel_index[k]]
 
-    @numba.njit(cache=True)
-    def read_state(site_xpos, site_xmat, qpos, qvel, jacp, jacr, full_mass, qpos_index, qvel_index,
-                   ee_pos, ee_ori_mat, ee_vel, joint_pos, joint_vel, j_pos, j_ori, j_full, mass):
-        """Controller.update after its forward pass, into preallocated buffers. The Jacobians and
-        the mass matrix are Fortran-ordered, as robosuite's column indexing leaves them: the
-        layout picks which BLAS and LAPACK paths ``opspace_matrices`` takes, and so its bits."""
-        ee_pos[:] = site_xpos
-        ee_ori_mat[:, :] = site_xmat.reshape((3, 3))
-        ee_vel[0:3] = np.dot(jacp, qvel)
-        ee_vel[3:6] = np.dot(jacr, qvel)
-        for k in range(qpos_index.shape[0]):
-            joint_pos[k] = qpos[qpos_index[k]]
-        for k in range(qvel_index.shape[0]):
-            joint_vel[k] = qvel[qvel_index[k]]
-            j_pos[:, k] = jacp[:, qvel_index[k]]
-            j_ori[:, k] = jacr[:, qvel_index[k]]
-            j_full[0:3, k] = jacp[:, qvel_index[k]]
-            j_full[3:6, k] = jacr[:, qvel_index[k]]
-            for r in range(qvel_index.shape[0]):
-                mass[r, k] = full_mass[qvel_index[r], qvel_index[k]]
-
-    @numba.njit(cache=True)
-    def torques(ee_pos, ee_ori_mat, ee_vel, joint_pos, joint_vel, j_pos, j_ori, j_full, mass, qfrc_bias, qvel_index,
-                goal_pos, goal_ori, kp, kd, initial_joint, low, high, ctrl, arm_actuators,
-                grip_current, grip_delta, grip_bias, grip_weight, grip_actuators):
-        """OSC.run_controller (fixed impedance, uncoupled, no interpolator), the torque clip and
-        the Panda gripper's step toward open or closed, written into ``ctrl``; returns the torques."""
-        ori_error = orientation_error(goal_ori.copy(), ee_ori_mat)
-        position_error = goal_pos.copy() - ee_pos
-        desired_force = np.multiply(position_error, kp[0:3]) + np.multiply(-ee_vel[0:3], kd[0:3])
-        desired_torque = np.multiply(ori_error, kp[3:6]) + np.multiply(-ee_vel[3:6], kd[3:6])
-        _lambda_full, lambda_pos, lambda_ori, nullspace_matrix = opspace_matrices(mass, j_full, j_pos, j_ori)
-        wrench = np.concatenate((np.dot(lambda_pos, desired_force), np.dot(lambda_ori, desired_torque)))
-        bias = np.empty(qvel_index.shape[0])
-        for k in range(qvel_index.shape[0]):
-            bias[k] = qfrc_bias[qvel_index[k]]
-        out = np.dot(j_full.T, wrench) + bias
-        out += nullspace_torques(mass, nullspace_matrix, initial_joint, joint_pos, joint_vel)
-        out = np.minimum(np.maximum(out, low), high)
-        grip = np.minimum(np.maximum(grip_current + grip_delta, -1.0), 1.0)
-        grip_current[:] = grip
-        applied = grip_bias + grip_weight * grip
-        for k in range(grip_actuators.shape[0]):
-            ctrl[grip_actuators[k]] = applied[k]
-        for k in range(arm_actuators.shape[0]):
-            ctrl[arm_actuators[k]] = out[k]
-        return out
-
-    return read_state, torques
+@numba.njit(cache=True)
+def torques(ee_pos, ee_ori_mat, ee_vel, joint_pos, joint_vel, j_pos, j_ori, j_full, mass, qfrc_bias, qvel_index,
+            goal_pos, goal_ori, kp, kd, initial_joint, low, high, ctrl, arm_actuators,
+            grip_current, grip_delta, grip_bias, grip_weight, grip_actuators):
+    """OSC.run_controller (fixed impedance, uncoupled, no interpolator), the torque clip and
+    the Panda gripper's step toward open or closed, written into ``ctrl``; returns the torques."""
+    ori_error = orientation_error(goal_ori.copy(), ee_ori_mat)
+    position_error = goal_pos.copy() - ee_pos
+    desired_force = np.multiply(position_error, kp[0:3]) + np.multiply(-ee_vel[0:3], kd[0:3])
+    desired_torque = np.multiply(ori_error, kp[3:6]) + np.multiply(-ee_vel[3:6], kd[3:6])
+    _lambda_full, lambda_pos, lambda_ori, nullspace_matrix = opspace_matrices(mass, j_full, j_pos, j_ori)
+    wrench = np.concatenate((np.dot(lambda_pos, desired_force), np.dot(lambda_ori, desired_torque)))
+    bias = np.empty(qvel_index.shape[0])
+    for k in range(qvel_index.shape[0]):
+        bias[k] = qfrc_bias[qvel_index[k]]
+    out = np.dot(j_full.T, wrench) + bias
+    out += nullspace_torques(mass, nullspace_matrix, initial_joint, joint_pos, joint_vel)
+    out = np.minimum(np.maximum(out, low), high)
+    grip = np.minimum(np.maximum(grip_current + grip_delta, -1.0), 1.0)
+    grip_current[:] = grip
+    applied = grip_bias + grip_weight * grip
+    for k in range(grip_actuators.shape[0]):
+        ctrl[grip_actuators[k]] = applied[k]
+    for k in range(arm_actuators.shape[0]):
+        ctrl[arm_actuators[k]] = out[k]
+    return out
