@@ -48,19 +48,34 @@ def _ints(text: str) -> list[int]:
     return out
 
 
-class Perturbed:
-    """An env whose every reset moves each qpos entry by ``epsilon`` after the init state is set."""
+class Instrumented:
+    """An env that times its steps apart from its resets (a reset rebuilds the model, the same
+    work on every path), and for the noise floor moves every qpos entry by ``epsilon`` after
+    the init state is set."""
 
-    def __init__(self, env, epsilon: float):
+    def __init__(self, env, epsilon: float = 0.0):
         self._inner, self.epsilon = env, epsilon
+        self.step_s, self.steps = 0.0, 0
 
     def reset(self, init_state: int, scene_seed: int) -> None:
         import mujoco
 
         self._inner.reset(init_state, scene_seed)
-        sim = self._inner._env.env.sim
-        sim.data.qpos[:] += self.epsilon
-        mujoco.mj_forward(sim.model._model, sim.data._data)
+        if self.epsilon:
+            sim = self._inner._env.env.sim
+            sim.data.qpos[:] += self.epsilon
+            mujoco.mj_forward(sim.model._model, sim.data._data)
+
+    def step(self, action) -> None:
+        start = time.perf_counter()
+        self._inner.step(action)
+        self.step_s += time.perf_counter() - start
+        self.steps += 1
+
+    def take_time(self) -> tuple[float, int]:
+        out = (self.step_s, self.steps)
+        self.step_s, self.steps = 0.0, 0
+        return out
 
     def __getattr__(self, name):
         return getattr(self._inner, name)
@@ -71,9 +86,16 @@ def _session(path: str, arm: str, out: Path, epsilon: float):
     from bridgelang.runner.session import BenchSession
 
     session = BenchSession(RunConfig(policy="scripted", planner="none", sim=path), arm, out)
-    if arm == NOISE:
-        get = session.envs.get
-        session.envs.get = lambda task: Perturbed(get(task), epsilon)
+    get, wrapped = session.envs.get, {}
+
+    def instrumented(task):
+        env = get(task)
+        if id(env) not in wrapped:
+            wrapped.clear()
+            wrapped[id(env)] = Instrumented(env, epsilon if arm == NOISE else 0.0)
+        return wrapped[id(env)]
+
+    session.envs.get = instrumented
     return session
 
 
@@ -142,32 +164,54 @@ def _play_task(suite: str, task_id: int, inits: list[int], a) -> dict:
 
     out = Path(a.out)
     arms = list(a.paths) + ([NOISE] if a.noise_floor else [])
-    sessions = {arm: _session(a.paths[0] if arm == NOISE else arm, arm, out, a.epsilon) for arm in arms}
+    sessions = {arm: _session(a.paths[0] if arm == NOISE else arm, arm, out, a.epsilon)
+                for arm in arms + a.drift_paths}
     task = get_task(suite, task_id)
     results, records = [], defaultdict(list)
     try:
         for init in inits:
             case = Case(suite, task_id, init, 7, "none")
             row = {"case": case.id, "suite": suite, "task_id": task_id, "init_state": init, "arms": {}}
-            for arm, session in sessions.items():
+            for arm in arms:
+                session = sessions[arm]
                 record = session.play(case)
+                step_s, n_steps = session.envs.get(task).take_time()  # the settle steps included
                 records[arm].append(record.to_dict())
                 row["arms"][arm] = {"success": record.succeeded, "status": record.status, "steps": record.steps,
-                                    "sim_s": record.sim_s, "trajectory_hash": record.trajectory_hash}
+                                    "env_steps": n_steps, "step_s": step_s, "sim_s": record.sim_s,
+                                    "trajectory_hash": record.trajectory_hash}
             if init in a.drift_inits:
                 ref = sessions[arms[0]]
                 protocol, policy = ref.protocol, ref.policy
                 actions, ref_states = _drive(ref.envs.get(task), policy, case, task, protocol, a.min_steps)
                 row["drift"] = {}
-                for arm in arms[1:]:
+                for arm in arms[1:] + a.drift_paths:
                     _, states = _drive(sessions[arm].envs.get(task), policy, case, task, protocol, a.min_steps,
                                        actions=actions)
                     row["drift"][arm] = _drift(ref_states, states)
+                for session in sessions.values():
+                    session.envs.get(task).take_time()
             results.append(row)
     finally:
         for session in sessions.values():
             session.close()
     return {"rows": results, "records": dict(records)}
+
+
+def _warm_kernels(suite: str, task_id: int) -> None:
+    """Compile the fast path's numba kernels into their on-disk cache once, before any timing
+    (a first use per checkout compiles for ~5 s; later processes load them in ~0.1 s)."""
+    import numpy as np
+
+    from bridgelang.envs import runtime
+
+    runtime.prepare()
+    from bridgelang.envs.libero_env import LiberoEnv
+    from bridgelang.envs.suites import get_task
+
+    with LiberoEnv(get_task(suite, task_id), cameras=False, sim="fast") as env:
+        env.reset(0, 0)
+        env.step(np.zeros(7))
 
 
 def _jobs(a) -> list:
@@ -193,10 +237,11 @@ def _summary(results: list[dict], a) -> str:
     for suite, rows in by_suite.items():
         cells = []
         for arm in arms:
-            steps = sum(r["arms"][arm]["steps"] for r in rows)
+            steps = sum(r["arms"][arm]["env_steps"] for r in rows)
+            step_s = sum(r["arms"][arm]["step_s"] for r in rows)
             sim_s = sum(r["arms"][arm]["sim_s"] for r in rows)
             wins = sum(r["arms"][arm]["success"] for r in rows)
-            cells.append(f"{arm} {steps / sim_s:.1f} steps/s, {Rate(wins, len(rows))}")
+            cells.append(f"{arm} {steps / step_s:.1f} steps/s ({sim_s:.0f} s with resets), {Rate(wins, len(rows))}")
         lines.append(f"{suite}: " + "; ".join(cells))
     outcome = {arm: {r["case"]: r["arms"][arm]["success"] for r in results} for arm in arms}
     for arm in arms[1:]:
@@ -215,7 +260,11 @@ def _summary(results: list[dict], a) -> str:
                      f"max |qpos| {max(d['max_qpos'] for d in ds):.3g}, max |qvel| {max(d['max_qvel'] for d in ds):.3g}; "
                      f"median of the per-case max |qpos| {sorted(d['max_qpos'] for d in ds)[len(ds) // 2]:.3g}")
     if other is not None:
-        speed = sum(r["arms"][ref]["sim_s"] for r in results) / sum(r["arms"][other]["sim_s"] for r in results)
+        def total(arm, key):
+            return sum(r["arms"][arm][key] for r in results)
+        speed = total(ref, "step_s") / total(other, "step_s")
+        lines.append(f"{other} against {ref}: env.step {speed:.2f}x faster; whole episodes with their resets "
+                     f"{total(ref, 'sim_s') / total(other, 'sim_s'):.2f}x")
         ds = drifts.get(other, [])
         state = max((max(d["max_qpos"], d["max_qvel"]) for d in ds), default=float("nan"))
         p = pair(outcome[ref], outcome[other])
@@ -232,6 +281,7 @@ def main() -> None:
     ap.add_argument("--noise-floor", action="store_true", help="also play the reference with a perturbed start")
     ap.add_argument("--epsilon", type=float, default=1e-9, help="the noise floor's perturbation of qpos (default 1e-9)")
     ap.add_argument("--drift-inits", default="0", help="init states whose drift is replayed open loop (default 0)")
+    ap.add_argument("--drift-paths", default="", help="paths only replayed for the drift, not played closed loop")
     ap.add_argument("--min-steps", type=int, default=150, help="drift replays run at least this many steps")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="reports/sim_speed")
@@ -244,9 +294,12 @@ def main() -> None:
     a.tasks = None if a.tasks is None else _ints(a.tasks)
     a.inits, a.drift_inits = _ints(a.inits), set(_ints(a.drift_inits))
     a.paths = [check_sim(p.strip()) for p in a.paths.split(",") if p.strip()]
+    a.drift_paths = [check_sim(p.strip()) for p in a.drift_paths.split(",") if p.strip() and p.strip() not in a.paths]
     out = Path(a.out)
-    start = time.perf_counter()
     jobs = _jobs(a)
+    if any(p != "stock" for p in a.paths + a.drift_paths):
+        _warm_kernels(*jobs[0][:2])
+    start = time.perf_counter()
     ctx = mp.get_context("spawn")
     job_queue, result_queue = ctx.Queue(), ctx.Queue()
     for job in jobs:
