@@ -134,7 +134,7 @@ def _new_meta(config, bench: BenchConfig) -> dict:
     cache = config.getoption("--plan-cache")
     return {"run_id": config._bridgelang_run_id, "commit": git_commit(), "config": bench.as_record(),
             "run_config": bench.run.as_record(), "config_hash": bench.run.hash,
-            "seeding": get_protocol(bench.protocol).seeding, "shard": config.getoption("--shard"),
+            "seeding": get_protocol(bench.protocol).seeding, "sim": bench.run.sim, "shard": config.getoption("--shard"),
             "plan_cache": None if cache == "off" else cache, "versions": versions(),
             "failure_mode_thresholds": DEFAULT_THRESHOLDS.as_record(), "args": list(config.invocation_params.args)}
 

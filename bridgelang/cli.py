@@ -102,6 +102,27 @@ def _gate(args) -> int:
     return 1 if result.failed else 0
 
 
+def _compare(args) -> int:
+    from bridgelang.analysis.pairs import compare_runs
+    from bridgelang.core.config import record_differences
+    from bridgelang.runner.store import read_run
+
+    (meta_a, ref), (meta_b, other) = (read_run(Path(r), need_meta=False) for r in (args.reference, args.other))
+    config_a, config_b = ((m or {}).get("run_config") or {} for m in (meta_a, meta_b))
+    changes = record_differences(config_a, config_b) if config_a and config_b else []
+    print(f"{args.other} against {args.reference}" + (f" (config: {'; '.join(changes)})" if changes else ""))
+    rows = compare_runs(ref, other)
+    if not rows:
+        print("no shared cases: the runs played different cases", file=sys.stderr)
+        return 2
+    for row in rows:
+        p = row.paired
+        print(f"{row.suite}: {p.n} pairs; reference {p.reference_rate}, other {p.other_rate}; "
+              f"flipped {p.fixes + p.breaks} ({p.fixes} to success, {p.breaks} to failure), "
+              f"exact McNemar p = {p.p_value:.3f}; identical trajectories {row.same_trajectory}/{p.n}")
+    return 0
+
+
 def _baseline_update(args) -> int:
     from bridgelang.analysis.baselines import update_from_run
 
@@ -246,6 +267,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("summary", help="print the results table of a run")
     p.add_argument("run", help="reports/<run-id> or its episodes.jsonl")
     p.set_defaults(func=_summary)
+    p = sub.add_parser("compare", help="pair two runs' outcomes on their shared cases (flips, McNemar, same trajectories)")
+    p.add_argument("reference", help="reports/<run-id> of the reference run, e.g. played with --sim stock")
+    p.add_argument("other", help="reports/<run-id> of the run compared with it")
+    p.set_defaults(func=_compare)
     p = sub.add_parser("table", help="write the per-task table of one or more runs as JSON and markdown")
     p.add_argument("run", nargs="+", help="reports/<run-id> (several runs: each case may be in one only)")
     p.add_argument("--modes", help="only these modes, comma-separated (default: all in the runs)")

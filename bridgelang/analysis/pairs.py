@@ -104,3 +104,28 @@ def ratio_text(value: float) -> str:
     if math.isnan(value):
         return "-"
     return "inf" if math.isinf(value) else f"{value:.2f}"
+
+
+@dataclass(frozen=True)
+class RunPairRow:
+    """One suite (or all suites) of two runs compared on their shared cases."""
+
+    suite: str
+    paired: Paired
+    same_trajectory: int  # pairs whose trajectory hashes are equal: the same actions and final state
+
+
+def compare_runs(reference: list, other: list) -> list[RunPairRow]:
+    """Two runs of the same cases (say ``--sim stock`` and ``--sim fast``), pair by pair: each
+    case with its mode is one pair; a case only one run played is left out."""
+    ref = {(r.pair_key, r.mode): r for r in reference}
+    oth = {(r.pair_key, r.mode): r for r in other}
+    shared = ref.keys() & oth.keys()
+    suites = suite_order({key[0][0] for key in shared})
+    rows = []
+    for suite in suites + ([ALL] if len(suites) > 1 else []):
+        keys = [k for k in shared if suite == ALL or k[0][0] == suite]
+        paired = pair({k: ref[k].succeeded for k in keys}, {k: oth[k].succeeded for k in keys})
+        same = sum(ref[k].trajectory_hash is not None and ref[k].trajectory_hash == oth[k].trajectory_hash for k in keys)
+        rows.append(RunPairRow(suite, paired, same))
+    return rows

@@ -185,7 +185,7 @@ def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_di
 
 def _meta_block(metas: list, records: list) -> str:
     versions = sorted({json.dumps(r.versions, sort_keys=True) for r in records})
-    keys = ("run_id", "commit", "config", "config_hash", "seeding", "failure_mode_thresholds", "args")
+    keys = ("run_id", "commit", "config", "config_hash", "seeding", "sim", "failure_mode_thresholds", "args")
     return json.dumps({"runs": [{k: m.get(k) for k in keys} for m in metas],
                        "versions": [json.loads(v) for v in versions]}, indent=2, default=str)
 

@@ -125,7 +125,7 @@ class FastStepper:
         grip_delta = self.grip_step * np.sign(grip_action)
         # updated in place per substep; robosuite's first step broadcasts its 1-element start
         grip = np.array(np.broadcast_to(self.gripper.current_action, self.grip_step.shape), dtype=np.float64)
-        sample_at = self._advance_observable_timers()
+        sample_at = advance_timers(env._observables, self.n_substeps, env.model_timestep, self.read)
         extra = EXTRA_SOLVES[self.path]
         obs = {}
         for i in range(self.n_substeps):
@@ -186,34 +186,6 @@ class FastStepper:
 
     # --- observables ----------------------------------------------------------------------------
 
-    def _advance_observable_timers(self) -> list[tuple[int, list[str]]]:
-        """Run robosuite's per-substep observable timers for the whole step; return, for the
-        observables this project reads, the substep at which robosuite samples each. Observables
-        reset and stepped together share one timer state, so each state is run once."""
-        groups: dict[tuple, list] = {}
-        for name, ob in self.env._observables.items():
-            if ob._enabled:
-                key = (ob._time_since_last_sample, ob._sampled, ob._sampling_timestep, ob._current_delay)
-                groups.setdefault(key, []).append((name, ob))
-        at: dict[int, list[str]] = {}
-        for (t, sampled, period, delay), members in groups.items():
-            samples = []
-            for i in range(self.n_substeps):
-                t += self.env.model_timestep
-                if not sampled and period - delay >= t:
-                    sampled = True
-                    samples.append(i)
-                if t >= period:
-                    if not sampled:  # robosuite samples late here, with a warning
-                        samples.append(i)
-                    t %= period
-                    sampled = False
-            for name, ob in members:
-                ob._time_since_last_sample, ob._sampled = t, sampled
-                if name in self.read and samples:
-                    at.setdefault(samples[-1], []).append(name)
-        return sorted(at.items())
-
     def _sample(self, names: list[str]) -> dict:
         cache = self.env._obs_cache
         out = {}
@@ -225,3 +197,33 @@ class FastStepper:
             cache[name] = np.array(value)
             out[name] = value
         return out
+
+
+def advance_timers(observables: dict, n_substeps: int, dt: float, read: tuple[str, ...]) -> list[tuple[int, list[str]]]:
+    """Run robosuite's per-substep ``Observable.update`` timers over one env step without
+    computing any value; return, for the observables in ``read``, the substep at which robosuite
+    would have sampled each (its last sample, if several). Observables reset and stepped
+    together share one timer state, so each state is run once."""
+    groups: dict[tuple, list] = {}
+    for name, ob in observables.items():
+        if ob._enabled:
+            key = (ob._time_since_last_sample, ob._sampled, ob._sampling_timestep, ob._current_delay)
+            groups.setdefault(key, []).append((name, ob))
+    at: dict[int, list[str]] = {}
+    for (t, sampled, period, delay), members in groups.items():
+        samples = []
+        for i in range(n_substeps):
+            t += dt
+            if not sampled and period - delay >= t:
+                sampled = True
+                samples.append(i)
+            if t >= period:
+                if not sampled:  # robosuite samples late here, with a warning
+                    samples.append(i)
+                t %= period
+                sampled = False
+        for name, ob in members:
+            ob._time_since_last_sample, ob._sampled = t, sampled
+            if name in read and samples:
+                at.setdefault(samples[-1], []).append(name)
+    return sorted(at.items())
