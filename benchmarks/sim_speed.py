@@ -272,6 +272,23 @@ def _summary(results: list[dict], a) -> str:
     return "\n".join(lines)
 
 
+def _markdown(doc: dict) -> str:
+    """The summary, then every replayed case's drift maxima, per arm."""
+    a = doc["args"]
+    lines = ["# Simulator paths: " + " vs ".join(a["paths"]), "",
+             f"`benchmarks/sim_speed.py` {' '.join(doc.get('argv', []))}; {len(doc['results'])} cases, "
+             f"{doc['wall_s']:.0f} s at commit {doc.get('commit')}. Versions: {json.dumps(doc.get('versions', {}))}", "", "```", doc["summary"], "```", ""]
+    rows = [r for r in doc["results"] if r.get("drift")]
+    if rows:
+        arms = list(rows[0]["drift"])
+        lines += ["| case | steps | " + " | ".join(f"{arm} max qpos / qvel" for arm in arms) + " |",
+                  "|---|---|" + "---|" * len(arms)]
+        for r in rows:
+            cells = [f"{r['drift'][arm]['max_qpos']:.2g} / {r['drift'][arm]['max_qvel']:.2g}" for arm in arms]
+            lines.append(f"| {r['case']} | {r['drift'][arms[0]]['steps']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--suites", default="libero_spatial,libero_object,libero_goal,libero_10")
@@ -285,7 +302,13 @@ def main() -> None:
     ap.add_argument("--min-steps", type=int, default=150, help="drift replays run at least this many steps")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="reports/sim_speed")
+    ap.add_argument("--from-json", default=None, help="print and write the summary of an earlier run's sim_speed.json")
     a = ap.parse_args()
+    if a.from_json:
+        doc = json.loads(Path(a.from_json).read_text())
+        Path(a.from_json).with_suffix(".md").write_text(_markdown(doc))
+        print(doc["summary"])
+        return
     from bridgelang.core.record import EpisodeRecord
     from bridgelang.envs.protocol import check_sim
     from bridgelang.runner.store import RECORDS, append_record, write_meta
@@ -329,9 +352,13 @@ def main() -> None:
         proc.join()
     results.sort(key=lambda r: r["case"])
     summary = _summary(results, a)
-    doc = {"args": {k: (sorted(v) if isinstance(v, set) else v) for k, v in vars(a).items()},
-           "wall_s": time.perf_counter() - start, "results": results, "summary": summary}
+    from bridgelang.core.record import versions
+    from bridgelang.runner.store import git_commit
+
+    doc = {"args": {k: (sorted(v) if isinstance(v, set) else v) for k, v in vars(a).items()}, "argv": sys.argv[1:],
+           "commit": git_commit(), "versions": versions(), "wall_s": time.perf_counter() - start, "results": results, "summary": summary}
     (out / "sim_speed.json").write_text(json.dumps(doc) + "\n")
+    (out / "sim_speed.md").write_text(_markdown(doc))
     print(f"{len(results)} cases, {len(jobs)} tasks, {a.workers} workers, {doc['wall_s']:.0f} s; results in {out}")
     for error in errors:
         print(f"task failed: {error}")

@@ -16,12 +16,13 @@ import pytest
 from bridgelang.core.config import RunConfig
 from bridgelang.registry import UnknownNameError
 
-# The fast path's drift from stock, replaying the same actions. After the 10 settle steps the
-# arm has touched nothing, and the only difference is the solver's warm start (measured: about
-# 1e-16); through grasps and contacts it grows like the 1e-9 noise floor's own drift does (the
-# four-suite sweep's maxima: see the README).
-SETTLE_QPOS_BOUND = 1e-9
-EPISODE_QPOS_BOUND = 0.1
+# The fast path's drift from stock, replaying the same actions (max |qpos| difference, m or rad).
+# The four-suite sweep (80 cases, 15,982 steps; README, "Simulator paths") measured at most
+# 7.8e-5 by the end of the settle, where objects land from their init poses, and 0.142 over a
+# whole episode; the stock path moved by the 1e-9 noise floor drifts as far (0.145). A bug in
+# the step shows at once: a controller reading stale kinematics differed by 1e-2 after one step.
+SETTLE_QPOS_BOUND = 1e-3
+EPISODE_QPOS_BOUND = 0.3
 SAMPLE = [("libero_goal", 3), ("libero_spatial", 0), ("libero_10", 9)]
 
 
