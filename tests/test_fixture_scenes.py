@@ -334,7 +334,7 @@ def check_against_live(key: str) -> None:
     make = _make_scenes()
     suite, tid = key.rsplit("-t", 1)
     task, protocol = get_task(suite, int(tid)), get_protocol(make.PROTOCOL)
-    with LiberoEnv(task, cameras=False, env_seed=protocol.env_seed) as env:
+    with LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=make.SIM) as env:
         make.settle(env, task, protocol)
         live = env.scene
         snap = SnapshotScene(json.loads(json.dumps(record_snapshot(live))))
