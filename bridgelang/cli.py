@@ -2,7 +2,7 @@
 
 Subcommands: ``suites`` and ``tasks`` (the catalog), ``versions``, ``summary RUN``, ``table RUN --out F``, ``plan``
 (pre-generate a suite's plans into the cache; resumable), ``serve-planner`` (a planner behind an OpenAI-compatible
-route), ``gate RUN`` (the regression gate against the recorded baseline), ``baseline update RUN``, ``report RUN``,
+route), ``serve-policy NAME`` (a servable policy behind OpenVLA's ``/act`` or openpi's websocket protocol, batched), ``gate RUN`` (the regression gate against the recorded baseline), ``baseline update RUN``, ``report RUN``,
 ``merge RUN... --out DIR`` (join shards), ``launch`` (run N shards on Slurm or locally and merge them) and
 ``replay RUN CASE_ID --video F`` (play a recorded case again, checking it is the same episode).
 """
@@ -230,6 +230,29 @@ def _serve_planner(args) -> int:
     return 0
 
 
+def _serve_policy(args) -> int:
+    from bridgelang.core.config import key_values
+    from bridgelang.policies import POLICIES
+    from bridgelang.serve.policy import serve, servable
+
+    options = key_values(args.policy_option, "--policy-option")
+    if args.path:
+        options["path"] = args.path
+    if args.trust_remote_code:
+        options["trust_remote_code"] = "true"
+    policy = POLICIES.build(args.name, **options)
+    servable(policy, args.protocol)  # refuse an unservable policy before loading anything
+    health = getattr(policy, "health", None)
+    if health is not None:
+        health()  # openvla-local loads its checkpoint and runs its self-check here
+    route = "/act" if args.protocol == "http" else " (websocket)"
+    scheme = "http" if args.protocol == "http" else "ws"
+    print(f"serving policy {policy.info.name} ({policy.info.kind}) on {scheme}://{args.host}:{args.port}{route}, "
+          f"batches up to {args.max_batch} within {args.max_wait_ms:g} ms", flush=True)
+    serve(policy, args.host, args.port, args.protocol, args.max_batch, args.max_wait_ms)
+    return 0
+
+
 def _planner_args(p) -> None:
     p.add_argument("--planner", default="scene", help="planner backend name (default: scene)")
     p.add_argument("--planner-option", action="append", default=[], metavar="KEY=VALUE", help="planner option, repeatable")
@@ -292,6 +315,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model-name", default="planner", help="the model id the server reports")
     _planner_args(p)
     p.set_defaults(func=_serve_planner)
+    p = sub.add_parser("serve-policy", help="serve a policy on OpenVLA's /act route (or openpi's websocket protocol), "
+                                            "batching concurrent requests")
+    p.add_argument("name", help="a servable policy: standin-image, openvla-local")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--protocol", default="http", choices=("http", "websocket"),
+                   help="http: OpenVLA's POST /act with json-numpy; websocket: openpi's msgpack-numpy framing")
+    p.add_argument("--max-batch", type=int, default=8, help="largest batch of concurrent requests per model call")
+    p.add_argument("--max-wait-ms", type=float, default=2.0, help="how long a batch waits for more requests (ms)")
+    p.add_argument("--path", help="checkpoint folder (openvla-local), same as --policy-option path=")
+    p.add_argument("--trust-remote-code", action="store_true",
+                   help="let the checkpoint's own model code run (openvla-local needs it; read that code first)")
+    p.add_argument("--policy-option", action="append", default=[], metavar="KEY=VALUE", help="policy option, repeatable")
+    p.set_defaults(func=_serve_policy)
     p = sub.add_parser("gate", help="gate a run against the recorded baseline of its configuration (exit 1 on a regression)")
     p.add_argument("run", help="reports/<run-id>")
     _gate_args(p)

@@ -93,7 +93,7 @@ class FakePolicy:
     def close(self):
         pass
 
-    def reset(self, instruction, seed):
+    def reset(self, instruction, seed, *, suite=""):
         self.instructions.append((instruction, seed))
 
     def act(self, obs):

@@ -2,7 +2,8 @@
 
 A policy is checked once at the start of a run (``health()``: a dead backend fails the run
 there, not every episode), reset once per episode with the exact instruction it will be judged
-on and the case's seed, asked for one 7-D action per step (OSC_POSE deltas in [-1, 1] plus the
+on, the case's seed and its suite (a VLA client picks its checkpoint's un-normalisation
+statistics by suite), asked for one 7-D action per step (OSC_POSE deltas in [-1, 1] plus the
 gripper, -1 open), and closed at the end. It may raise ``core.errors.Refusal`` from ``reset``
 or ``act`` when it cannot do what the instruction asks: the episode is then a failure with
 status ``refused``, not a harness error.
@@ -23,7 +24,7 @@ class PolicyInfo:
     """How a policy is labelled in every result, and what the env must give it."""
 
     name: str
-    kind: str  # "reference" (privileged, scripted), "baseline" (no model) or "vla"
+    kind: str  # "reference" (privileged, scripted), "baseline" (no model), "vla" or "stand-in" (tests)
     needs_cameras: bool
     privileged: bool  # receives the simulator's scene (object poses): only reference policies may
     deterministic: bool
@@ -36,7 +37,7 @@ class Policy(Protocol):
     def health(self) -> None:
         """Raise ``core.errors.BackendUnavailable`` with what to do if the backend is not there."""
 
-    def reset(self, instruction: str, seed: int) -> None: ...
+    def reset(self, instruction: str, seed: int, *, suite: str = "") -> None: ...
 
     def act(self, obs) -> np.ndarray: ...
 
@@ -52,7 +53,7 @@ class IdlePolicy:
     def health(self) -> None:
         pass
 
-    def reset(self, instruction: str, seed: int) -> None:
+    def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
         pass
 
     def act(self, obs) -> np.ndarray:
@@ -65,3 +66,7 @@ class IdlePolicy:
 POLICIES = Registry("policy")
 POLICIES.register("scripted", "bridgelang.policies.scripted.policy:ScriptedPolicy")
 POLICIES.register("idle", IdlePolicy)
+POLICIES.register("standin-image", "bridgelang.policies.standin:StandinImagePolicy")
+POLICIES.register("openvla", "bridgelang.policies.openvla.client:OpenVLAClient")
+POLICIES.register("openvla-local", "bridgelang.policies.openvla.local:OpenVLALocal")
+POLICIES.register("openpi", "bridgelang.policies.openpi.client:OpenPIClient")

@@ -76,7 +76,7 @@ def _play(env, policy, record, protocol, timers, instruct, eef: list, actions: l
         env.set_cameras(False)  # the planner has had its first frame; rendering costs ~170 ms a step
     privileged = policy.info.privileged
     with pol:
-        policy.reset(record.instruction, record.scene_seed)
+        policy.reset(record.instruction, record.scene_seed, suite=record.suite)
     for t in range(record.max_steps):
         obs = env.observation(record.instruction, privileged=privileged)
         eef.append(np.array(obs.eef_pos, dtype=np.float64))

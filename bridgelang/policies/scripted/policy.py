@@ -57,7 +57,7 @@ class ScriptedPolicy:
     def close(self) -> None:
         pass
 
-    def reset(self, instruction: str, seed: int) -> None:
+    def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
         self.instruction = instruction
         self._program = None
         self.unsupported = []

@@ -1,0 +1,171 @@
+"""``openvla-local``: an OpenVLA checkpoint loaded in this process (a GPU machine's own venv).
+
+Loading is OpenVLA's: ``AutoProcessor`` and ``AutoModelForVision2Seq`` from the checkpoint
+folder, whose ``auto_map`` names its own model code (``modeling_prismatic.py``), so
+``trust_remote_code`` is needed; it is passed only when asked for (``trust_remote_code=true``:
+that code runs with this user's rights). ``dataset_statistics.json`` beside the weights holds
+the un-normalisation statistics (``norm_stats``). Each action is
+``predict_action(**processor(prompt, image), unnorm_key=..., do_sample=False)``.
+
+On load, a self-check: two different images must give different actions. With transformers
+4.50 or newer OpenVLA's model code silently drops the image (openvla/openvla issue 346: the
+patch embeddings never reach the language model), so the model answers the instruction alone;
+such a model is refused with that explanation instead of producing a benchmark of a blind
+policy. OpenVLA's pins are transformers 4.40.1, tokenizers 0.19.1, timm 0.9.10-0.9.16.
+
+Served by ``bridgelang serve-policy openvla-local --policy-option path=CKPT --trust-remote-code``
+(``act_batch``: the image arrives preprocessed by the client, as with ``deploy.py``), or used
+in-process by the bench (``act``: this process preprocesses like the ``openvla`` client).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from bridgelang.core.errors import BackendUnavailable
+from bridgelang.envs.protocol import base_suite
+from bridgelang.policies import PolicyInfo
+from bridgelang.policies.actions import check_action, openvla_gripper_to_env
+from bridgelang.policies.openvla.client import CAMERA, _flag
+from bridgelang.policies.openvla.preprocess import openvla_image
+
+PROMPT = "In: What action should the robot take to {instruction}?\nOut:"
+BLIND_MODEL = ("the model gives the same action for two different images: it ignores the image. OpenVLA's "
+               "model code does this silently on transformers >= 4.50 (openvla/openvla issue 346); install "
+               "OpenVLA's pins (transformers==4.40.1 tokenizers==0.19.1 timm==0.9.16) in the model's venv")
+
+
+def openvla_prompt(instruction: str) -> str:
+    return PROMPT.format(instruction=instruction.lower())
+
+
+def pick_unnorm_key(norm_stats: dict, suite: str) -> str | None:
+    """OpenVLA's rule (run_libero_eval.py): the suite's name, else ``{suite}_no_noops``."""
+    if not norm_stats:
+        return None
+    if len(norm_stats) == 1 and not suite:
+        return next(iter(norm_stats))
+    key = base_suite(suite)
+    if key not in norm_stats and f"{key}_no_noops" in norm_stats:
+        key = f"{key}_no_noops"
+    if key not in norm_stats:
+        raise ValueError(f"un-normalisation key {key!r} not in the checkpoint's norm_stats {sorted(norm_stats)}; "
+                         "pass --policy-option unnorm_key=KEY")
+    return key
+
+
+def model_class(path: Path):
+    """``AutoModelForVision2Seq`` where transformers still has it (OpenVLA's 4.40.1); on
+    transformers 5, which dropped that auto class, the class the checkpoint's ``auto_map`` names
+    for it, loaded from the checkpoint's own code."""
+    try:
+        from transformers import AutoModelForVision2Seq
+
+        return AutoModelForVision2Seq
+    except ImportError:
+        pass
+    from transformers.dynamic_module_utils import get_class_from_dynamic_module
+
+    auto_map = json.loads((path / "config.json").read_text()).get("auto_map", {})
+    ref = auto_map.get("AutoModelForVision2Seq") or auto_map.get("AutoModelForImageTextToText")
+    if not ref:
+        raise BackendUnavailable(f"{path}/config.json has no auto_map entry for AutoModelForVision2Seq: "
+                                 "not an OpenVLA checkpoint folder")
+    return get_class_from_dynamic_module(ref, str(path))
+
+
+class OpenVLALocal:
+    info = PolicyInfo("openvla-local", "vla", needs_cameras=True, privileged=False, deterministic=True,
+                      description="an OpenVLA checkpoint in this process (transformers remote code)")
+
+    def __init__(self, path: str = "", trust_remote_code: bool | str = False, device: str = "auto",
+                 dtype: str = "bfloat16", unnorm_key: str = "", center_crop: bool | str = True,
+                 attn_implementation: str = "", self_check: bool | str = True):
+        if not path:
+            raise ValueError("openvla-local needs the checkpoint folder: --policy-option path=CKPT")
+        self.path, self.trust = Path(path), _flag(trust_remote_code)
+        self.center_crop, self.pinned_key = _flag(center_crop), unnorm_key or None
+        self.device_name, self.dtype_name, self.attn = device, dtype, attn_implementation
+        self.self_check = _flag(self_check)
+        self._model = self._processor = None
+        self._instruction, self._key = "", None
+
+    # -- loading ------------------------------------------------------------------------------
+    def health(self) -> None:
+        self.load()
+
+    def load(self) -> None:
+        if self._model is not None:
+            return
+        if not (self.path / "config.json").exists():
+            raise BackendUnavailable(f"{self.path} is not a checkpoint folder (no config.json)")
+        if not self.trust:
+            raise BackendUnavailable(f"{self.path} loads through its own model code: pass --trust-remote-code "
+                                     "(serve-policy) or --policy-option trust_remote_code=true, having read that code")
+        import torch
+        from transformers import AutoProcessor
+
+        self.device = torch.device("cuda:0" if self.device_name == "auto" and torch.cuda.is_available()
+                                   else ("cpu" if self.device_name == "auto" else self.device_name))
+        self.dtype = getattr(torch, self.dtype_name)
+        extra = {"attn_implementation": self.attn} if self.attn else {}
+        self._processor = AutoProcessor.from_pretrained(self.path, trust_remote_code=True)
+        model = model_class(self.path).from_pretrained(self.path, torch_dtype=self.dtype, low_cpu_mem_usage=True,
+                                                       trust_remote_code=True, **extra).to(self.device)
+        stats = self.path / "dataset_statistics.json"
+        if stats.exists():  # OpenVLA's deploy.py does the same for a local fine-tuned checkpoint
+            model.norm_stats = json.loads(stats.read_text())
+        self._model = model.eval()
+        if self.self_check:
+            self.check_sees_images()
+
+    def check_sees_images(self) -> None:
+        rng = np.random.default_rng(0)
+        a, b = (rng.integers(0, 256, (224, 224, 3), dtype=np.uint8) for _ in range(2))
+        b[:112] = 255 - b[:112]
+        key = self.pinned_key or pick_unnorm_key(getattr(self._model, "norm_stats", {}) or {}, "")
+        if key is None and len(getattr(self._model, "norm_stats", {}) or {}) > 1:
+            key = sorted(self._model.norm_stats)[0]
+        first, second = (self.predict(img, "pick up the object", key) for img in (a, b))
+        if np.array_equal(first, second):
+            import transformers
+
+            raise BackendUnavailable(f"{self.path}: {BLIND_MODEL} (this venv has transformers {transformers.__version__})")
+
+    # -- inference ------------------------------------------------------------------------------
+    def predict(self, image: np.ndarray, instruction: str, unnorm_key: str | None) -> np.ndarray:
+        """The model's 7-D action (its space: gripper in [0, 1]) for a preprocessed image."""
+        import torch
+        from PIL import Image
+
+        self.load()
+        inputs = self._processor(openvla_prompt(instruction), Image.fromarray(np.asarray(image)).convert("RGB"))
+        inputs = inputs.to(self.device, dtype=self.dtype)
+        with torch.inference_mode():
+            action = self._model.predict_action(**inputs, unnorm_key=unnorm_key, do_sample=False)
+        return check_action(np.asarray(action, dtype=np.float64).reshape(-1), f"{self.path} predict_action")
+
+    def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
+        self.load()
+        self._instruction = instruction
+        self._key = self.pinned_key or pick_unnorm_key(getattr(self._model, "norm_stats", {}) or {}, suite)
+
+    def act(self, obs) -> np.ndarray:
+        image = openvla_image(obs.images[CAMERA], center_crop=self.center_crop)
+        return openvla_gripper_to_env(self.predict(image, self._instruction, self._key))
+
+    def act_batch(self, requests: list[dict]) -> list:
+        """``/act`` payloads, one forward pass each (OpenVLA's ``predict_action`` takes one image)."""
+        out = []
+        for r in requests:
+            try:
+                out.append(self.predict(r["image"], r["instruction"], r.get("unnorm_key")))
+            except Exception as exc:  # noqa: BLE001 - answered "error" for that request alone
+                out.append(exc)
+        return out
+
+    def close(self) -> None:
+        self._model = self._processor = None
