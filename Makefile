@@ -15,6 +15,8 @@ $(STAMP): requirements.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -r requirements.lock
+	# openpi's client: --no-deps because its metadata pins numpy<2, which its code does not need
+	$(BIN)/pip install --quiet --no-deps openpi-client==0.1.2
 	$(BIN)/pip install --quiet --no-deps -e .
 	touch $(STAMP)
 

@@ -98,3 +98,18 @@ class FakePolicy:
 
     def act(self, obs):
         return np.zeros(7)
+
+
+class FakeCameraEnv(FakeEnv):
+    """A stand-in env with cameras: a real ``Observation`` whose two 256x256 frames are seeded
+    noise that changes every step (no renderer), for the VLA clients' unit tests."""
+
+    cameras = ("agentview", "robot0_eye_in_hand")
+
+    def observation(self, instruction, *, privileged):
+        from bridgelang.core.observation import Observation
+
+        rng = np.random.default_rng(self.t)
+        images = {c: rng.integers(0, 256, (256, 256, 3), dtype=np.uint8) for c in self.cameras}
+        return Observation(instruction, eef_pos=np.array([0.001 * self.t, 0.0, 1.0]), eef_quat=np.array([0, 0, 0, 1.0]),
+                           gripper_qpos=np.array([0.02, -0.02]), images=images)

@@ -37,11 +37,16 @@ def _text_value(text: str) -> float:
 
 def _image_features(image: np.ndarray) -> np.ndarray:
     """Orientation- and colour-sensitive numbers in [-1, 1]: top-bottom, left-right, and the
-    three colour contrasts."""
-    img = np.asarray(image, dtype=np.float64) / 255.0
+    three colour contrasts. Integer sums, so the answer is bit-identical wherever it is computed
+    (a float mean's rounding depends on the buffer's alignment)."""
+    img = np.asarray(image).astype(np.int64)
     h, w = img.shape[:2]
-    r, g, b = (img[..., c].mean() for c in range(3))
-    return np.array([img[: h // 2].mean() - img[h // 2:].mean(), img[:, : w // 2].mean() - img[:, w // 2:].mean(),
+
+    def mean(a) -> float:
+        return int(a.sum()) / (a.size * 255.0)
+
+    r, g, b = (mean(img[..., c]) for c in range(3))
+    return np.array([mean(img[: h // 2]) - mean(img[h // 2:]), mean(img[:, : w // 2]) - mean(img[:, w // 2:]),
                      r - g, g - b, b - r])
 
 

@@ -16,6 +16,7 @@ websocket, ``infer_batch(list of observations) -> list of dicts``): ``standin-im
 
 # no `from __future__ import annotations`: FastAPI reads the route's `Request` annotation at runtime
 import asyncio
+import contextlib
 import json
 import logging
 import traceback
@@ -65,7 +66,13 @@ def make_app(policy, max_batch: int = 8, max_wait_ms: float = 2.0):
     from fastapi.responses import Response
 
     batcher = Batcher(servable(policy, "http"), max_batch, max_wait_ms)
-    app = FastAPI(title=f"bridgelang policy {policy.info.name}")
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app):
+        yield
+        batcher.close()
+
+    app = FastAPI(title=f"bridgelang policy {policy.info.name}", lifespan=lifespan)
     app.state.batcher = batcher
 
     @app.get("/health")
@@ -83,10 +90,6 @@ def make_app(policy, max_batch: int = 8, max_wait_ms: float = 2.0):
         except Exception:  # noqa: BLE001 - deploy.py's convention: the answer "error", the traceback in the log
             log.error("request failed:\n%s", traceback.format_exc())
             return Response(b'"error"', media_type="application/json")
-
-    @app.on_event("shutdown")
-    def _close():
-        batcher.close()
 
     return app
 

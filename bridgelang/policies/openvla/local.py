@@ -46,8 +46,8 @@ def pick_unnorm_key(norm_stats: dict, suite: str) -> str | None:
     """OpenVLA's rule (run_libero_eval.py): the suite's name, else ``{suite}_no_noops``."""
     if not norm_stats:
         return None
-    if len(norm_stats) == 1 and not suite:
-        return next(iter(norm_stats))
+    if not suite:
+        return next(iter(norm_stats)) if len(norm_stats) == 1 else None
     key = base_suite(suite)
     if key not in norm_stats and f"{key}_no_noops" in norm_stats:
         key = f"{key}_no_noops"
@@ -126,9 +126,8 @@ class OpenVLALocal:
         rng = np.random.default_rng(0)
         a, b = (rng.integers(0, 256, (224, 224, 3), dtype=np.uint8) for _ in range(2))
         b[:112] = 255 - b[:112]
-        key = self.pinned_key or pick_unnorm_key(getattr(self._model, "norm_stats", {}) or {}, "")
-        if key is None and len(getattr(self._model, "norm_stats", {}) or {}) > 1:
-            key = sorted(self._model.norm_stats)[0]
+        stats = getattr(self._model, "norm_stats", None) or {}
+        key = self.pinned_key or (sorted(stats)[0] if stats else None)  # any key: only the difference matters
         first, second = (self.predict(img, "pick up the object", key) for img in (a, b))
         if np.array_equal(first, second):
             import transformers

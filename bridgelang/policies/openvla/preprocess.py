@@ -10,7 +10,7 @@ the model; its ``/act`` server does none of it. The steps, in order:
    libjpeg's fast integer IDCT);
 3. ``tf.image.resize(..., method="lanczos3", antialias=True)`` to 224: TensorFlow's
    ``ScaleAndTranslate`` kernel, reproduced here in float32 in its order of operations (PIL's
-   Lanczos is a different filter);
+   LANCZOS is another filter: a grey level or two off);
 4. round, clip to [0, 255], uint8;
 5. for the ``image_aug`` checkpoints (every released LIBERO one), the centre crop of area 0.9
    (side sqrt(0.9)) resized back to 224 by ``tf.image.crop_and_resize`` (bilinear), through
