@@ -75,7 +75,8 @@ def pytest_addoption(parser):
     g.addoption("--baselines-dir", default="baselines", help="baselines directory (default: baselines)")
     g.addoption("--reports-dir", default="reports", help="where runs are written (default: reports)")
     g.addoption("--video", default="none", choices=VIDEO_CHOICES,
-                help="after the run, replay the failed (or all) cases with the camera on and write MP4s (default: none)")
+                help="MP4s of the failed (or all) cases: replayed with the camera on after the run, or, for a "
+                     "camera-on policy (a VLA), filmed while played (default: none)")
 
 
 def _bench_config(config) -> BenchConfig:
@@ -218,7 +219,8 @@ def bench_session(pytestconfig):
 
     cache = pytestconfig.getoption("--plan-cache")
     session = BenchSession(_bench_config(pytestconfig), pytestconfig._bridgelang_run_id,
-                           Path(pytestconfig.getoption("--reports-dir")), None if cache == "off" else Path(cache))
+                           Path(pytestconfig.getoption("--reports-dir")), None if cache == "off" else Path(cache),
+                           video=pytestconfig.getoption("--video"))
     yield session
     session.close()
 
@@ -237,9 +239,13 @@ def pytest_sessionfinish(session, exitstatus):
             session.exitstatus = pytest.ExitCode.TESTS_FAILED
         return
     if config.getoption("--video") != "none":
-        from bridgelang.runner.replay import replay_run
+        from bridgelang.policies import POLICIES
+        from bridgelang.runner.replay import live_video_lines, replay_run
 
-        config._bridgelang_videos = replay_run(run_dir, which=config.getoption("--video"))
+        if POLICIES.factory(_bench_config(config).policy).info.needs_cameras:  # filmed while played
+            config._bridgelang_videos = live_video_lines(run_dir)
+        else:
+            config._bridgelang_videos = replay_run(run_dir, which=config.getoption("--video"))
     _gate(session, config, run_dir)
 
 

@@ -97,7 +97,9 @@ def observations(n: int, instruction: str = "Open the top drawer of the cabinet"
 @pytest.mark.parametrize("encoded", ["false", "true"])
 def test_openvla_over_act_is_the_stand_in_in_process(act_url, encoded):
     remote, local = client("openvla", url=act_url, encoded=encoded), StandinImagePolicy()
+    assert remote.info.kind == "vla"
     remote.health()
+    assert remote.info.name == "openvla" and remote.info.kind == "stand-in"  # the server said what it hosts
     for p in (remote, local):
         p.reset("Open the top drawer of the cabinet", 7, suite="libero_goal")
     for obs in observations(4):
@@ -146,6 +148,7 @@ def test_openpi_replans_every_five_steps_from_the_servers_chunk(ws_port):
     first, second = (openpi_model_chunk(openpi_observation(obs[t]))["actions"] for t in (0, 5))
     assert np.array_equal(np.stack(got[:5]), first[:5]) and np.array_equal(np.stack(got[5:]), second[:5])
     assert remote.metadata["policy"] == "standin-image" and remote.metadata["kind"] == "stand-in"
+    assert remote.info.name == "openpi" and remote.info.kind == "stand-in"
     remote.close()
 
 
@@ -215,6 +218,7 @@ def test_an_openvla_server_failure_is_an_episode_error_with_its_reason(mode, rea
     with FaultyActServer(mode, after=3) as server:
         policy = client("openvla", url=server.url, **FAST)
         policy.health()
+        assert policy.info.kind == "vla"  # a server that does not say what it hosts (deploy.py) stays a VLA's
         first, second = _episode(policy), _episode(policy)
     assert first.status == "error" and re.search(reason, first.error), first.error
     assert first.steps == (3 if mode == "die" else 0)  # the three good answers were played

@@ -93,16 +93,22 @@ def describe(exc: BaseException, timeout_s: float) -> str:
     return f"{type(reason).__name__}: {reason}"
 
 
-def check_reachable(base_url: str, path: str = "/health", timeout_s: float = 5.0, hint: str = "") -> int:
-    """Raise ``BackendUnavailable`` unless an HTTP server answers at ``base_url``; return its status.
+def check_reachable(base_url: str, path: str = "/health", timeout_s: float = 5.0, hint: str = "") -> dict:
+    """Raise ``BackendUnavailable`` unless an HTTP server answers at ``base_url``; return its
+    health answer when it is a JSON object (``serve-policy`` says what it serves), else ``{}``.
 
     Any HTTP answer counts (OpenVLA's own ``deploy.py`` has no health route and answers 404):
     the point is to fail a run at once when nothing listens there."""
     url = check_url(base_url) + path
     try:
         with urllib.request.urlopen(url, timeout=timeout_s) as resp:
-            return resp.status
-    except urllib.error.HTTPError as exc:
-        return exc.code
+            body = resp.read()
+    except urllib.error.HTTPError:
+        return {}
     except RETRYABLE as exc:
         raise BackendUnavailable(f"no server answers at {base_url} ({describe(exc, timeout_s)}){hint}") from None
+    try:
+        answer = json.loads(body)
+    except ValueError:
+        return {}
+    return answer if isinstance(answer, dict) else {}

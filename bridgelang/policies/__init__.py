@@ -11,7 +11,7 @@ status ``refused``, not a harness error.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -31,11 +31,21 @@ class PolicyInfo:
     description: str = ""
 
 
+def served_info(info: PolicyInfo, served: dict) -> PolicyInfo:
+    """A client's labels once its server said what it hosts: a stand-in behind the server makes
+    the run a stand-in's, whatever client talked to it (a VLA server says nothing, or "vla")."""
+    kind = served.get("kind")
+    if kind != "stand-in":
+        return info
+    return replace(info, kind="stand-in", description=f"{info.description}; the server hosts {served.get('policy')!r}, a stand-in")
+
+
 class Policy(Protocol):
     info: PolicyInfo
 
     def health(self) -> None:
-        """Raise ``core.errors.BackendUnavailable`` with what to do if the backend is not there."""
+        """Raise ``core.errors.BackendUnavailable`` with what to do if the backend is not there.
+        Called before the first episode; a client may relabel ``info`` from what its server says."""
 
     def reset(self, instruction: str, seed: int, *, suite: str = "") -> None: ...
 

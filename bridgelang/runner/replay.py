@@ -167,6 +167,27 @@ def replay_run(run_dir: Path, which: str = "failures") -> list[str]:
     return lines or [f"videos: no {'cases' if which == 'all' else 'failed cases'} to replay"]
 
 
+def write_live_video(run_dir: Path, record: EpisodeRecord, recorder: VideoRecorder) -> Path:
+    """The MP4 of an episode filmed while it was played, indexed in ``videos.jsonl`` like a replay's."""
+    import json
+
+    rel = Path("videos") / f"{record.case_id}.mp4"
+    recorder.write(Path(run_dir) / rel)
+    append_line(Path(run_dir) / VIDEOS, json.dumps({"case_id": record.case_id, "video": str(rel), "live": True,
+                                                    "frames": len(recorder.frames)}))
+    return Path(run_dir) / rel
+
+
+def live_video_lines(run_dir: Path) -> list[str]:
+    from bridgelang.runner.store import read_lines
+
+    path = Path(run_dir) / VIDEOS
+    live = [d for d in read_lines(path) if d.get("live")] if path.exists() else []
+    if not live:
+        return ["videos: none written (no episode matched --video)"]
+    return [f"video {d['case_id']}: filmed while played, {d['frames']} frames -> {Path(run_dir) / d['video']}" for d in live]
+
+
 def _index_line(case_id: str, rel: Path, done: Replayed) -> str:
     import json
 

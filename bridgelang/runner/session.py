@@ -63,18 +63,22 @@ def build_planner(run: RunConfig, plan_cache: Path | None):
 
 class BenchSession:
     def __init__(self, config: BenchConfig | RunConfig, run_id: str, reports_dir: Path, plan_cache: Path | None = None,
-                 *, planner=None, cameras: bool | None = None, camera_names=None):
+                 *, planner=None, cameras: bool | None = None, camera_names=None, video: str = "none"):
         self.run_config = config.run if isinstance(config, BenchConfig) else config
         self.run_id = run_id
         self.records_path = Path(reports_dir) / run_id / RECORDS
         self.protocol = get_protocol(self.run_config.protocol)
         self.policy = build_policy(self.run_config)
+        self.policy.health()  # a client learns here what its server hosts (records name a stand-in as one)
         self.planner = planner if planner is not None else build_planner(self.run_config, plan_cache)
         if cameras is None:
             cameras = self.policy.info.needs_cameras or self.planner.info.needs_image
         self.envs = EnvPool(cameras, self.protocol.camera_size, self.protocol.env_seed, camera_names,
                             sim=self.run_config.sim)
         self.config_hash = self.run_config.hash
+        # A camera-on policy's episode is filmed as it is played: its frames are rendered anyway, and
+        # replaying a model behind a server is not guaranteed to retrace the episode.
+        self.live_video = video if video != "none" and self.policy.info.needs_cameras else "none"
 
     def play(self, case: Case, on_step=None) -> EpisodeRecord:
         """Play one case and return its record, without storing it."""
@@ -87,9 +91,14 @@ class BenchSession:
         return record
 
     def run(self, case: Case) -> EpisodeRecord:
-        """Play one case and append its record to the run's store."""
-        record = self.play(case)
+        """Play one case and append its record to the run's store (and its video, when filmed live)."""
+        from bridgelang.runner.replay import VideoRecorder, write_live_video
+
+        recorder = VideoRecorder() if self.live_video != "none" else None
+        record = self.play(case, on_step=recorder)
         append_record(self.records_path, record)
+        if recorder is not None and (self.live_video == "all" or not record.succeeded):
+            write_live_video(self.records_path.parent, record, recorder)
         return record
 
     def new_record(self, case: Case, task) -> EpisodeRecord:

@@ -24,7 +24,7 @@ import numpy as np
 
 from bridgelang.core.errors import BackendUnavailable
 from bridgelang.core.transport import TransportError, describe
-from bridgelang.policies import PolicyInfo
+from bridgelang.policies import PolicyInfo, served_info
 from bridgelang.policies.actions import BadAction, check_chunk
 
 CAMERAS = ("agentview", "robot0_eye_in_hand")
@@ -67,10 +67,11 @@ class OpenPIClient:
         return f"openpi server {self.uri}"
 
     def health(self) -> None:
-        """openpi's server answers ``GET /healthz``; else a websocket handshake must succeed."""
+        """openpi's server answers ``GET /healthz``; then the websocket handshake, whose metadata
+        says what the server hosts."""
         try:
             with urllib.request.urlopen(f"http://{self.uri.split('://', 1)[1]}/healthz", timeout=min(self.timeout_s, 10)):
-                return
+                pass
         except urllib.error.HTTPError:
             pass  # something answers HTTP there: try the handshake
         except OSError as exc:
@@ -81,6 +82,7 @@ class OpenPIClient:
             self._connect()
         except Exception as exc:  # noqa: BLE001
             raise BackendUnavailable(f"{self.source}: the websocket handshake failed: {exc}") from None
+        self.info = served_info(type(self).info, self.metadata)
 
     def _connect(self):
         from bridgelang.policies.openpi.websocket import TimedWebsocketClientPolicy

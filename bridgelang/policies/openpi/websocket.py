@@ -20,8 +20,9 @@ class TimedWebsocketClientPolicy(WebsocketClientPolicy):
 
     def _wait_for_server(self):
         headers = {"Authorization": f"Api-Key {self._api_key}"} if self._api_key else None
+        # legacy=True: a connection held across calls, not a context manager (websockets >= 17 asks)
         conn = websockets.sync.client.connect(self._uri, compression=None, max_size=None, additional_headers=headers,
-                                              open_timeout=self._timeout_s)
+                                              open_timeout=self._timeout_s, legacy=True)
         return conn, msgpack_numpy.unpackb(conn.recv(timeout=self._timeout_s))
 
     def infer(self, obs: dict) -> dict:

@@ -28,7 +28,7 @@ import numpy as np
 
 from bridgelang.core.transport import HttpTransport, check_reachable
 from bridgelang.envs.protocol import base_suite
-from bridgelang.policies import PolicyInfo
+from bridgelang.policies import PolicyInfo, served_info
 from bridgelang.policies.actions import BadAction, check_action, openvla_gripper_to_env
 from bridgelang.policies.openvla.preprocess import openvla_image
 
@@ -79,9 +79,10 @@ class OpenVLAClient:
         self._instruction, self._suite = "", ""
 
     def health(self) -> None:
-        check_reachable(self.url, "/health", timeout_s=min(self.transport.timeout_s, 10.0),
-                        hint="; start OpenVLA's vla-scripts/deploy.py or `bridgelang serve-policy NAME` there, "
-                             "or pass --policy-option url=http://HOST:PORT")
+        served = check_reachable(self.url, "/health", timeout_s=min(self.transport.timeout_s, 10.0),
+                                 hint="; start OpenVLA's vla-scripts/deploy.py or `bridgelang serve-policy NAME` there, "
+                                      "or pass --policy-option url=http://HOST:PORT")
+        self.info = served_info(type(self).info, served)
 
     def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
         self._instruction, self._suite = instruction, base_suite(suite) if suite else ""
