@@ -253,6 +253,74 @@ def _serve_policy(args) -> int:
     return 0
 
 
+def _collect_config(args):
+    from bridgelang.demos.collect import CollectConfig
+
+    return CollectConfig(scenes=args.scenes, seed=args.demo_seed, noise=args.noise, noisy_fraction=args.noisy_fraction,
+                         sim=args.sim)
+
+
+def _collect(args, out: Path) -> dict:
+    from bridgelang.demos.collect import collect
+    from bridgelang.envs.suites import check_suite
+
+    suites = [check_suite(s) for s in args.suites.split(",")]
+    cfg = _collect_config(args)
+    print(f"collecting demonstrations: {len(suites)} suites x {cfg.scenes} sampled scenes a task, the scripted reference "
+          f"policy, DART noise {cfg.noise} on {cfg.noisy_fraction:.0%} of the scenes, {args.workers} workers -> {out}", flush=True)
+
+    def progress(suite, task_id, c):
+        print(f"  {suite}-t{task_id:02d}: kept {c['kept']}/{c['played']} (failed {c['failed']}, refused {c['refused']}, "
+              f"errors {c['errors']}; noisy kept {c['kept_noisy']}/{c['played_noisy']}), {c['frames']} frames, "
+              f"{c['seconds']:.0f} s", flush=True)
+
+    summary = collect(out, suites, cfg, workers=args.workers, progress=progress)
+    t = summary["totals"]
+    print(f"demonstrations: kept {t['kept']}/{t['played']} episodes ({t['frames']} frames; failed {t['failed']}, "
+          f"refused {t['refused']}, errors {t['errors']}; with noise kept {t['kept_noisy']}/{t['played_noisy']}) "
+          f"in {summary['seconds']:.0f} s", flush=True)
+    return summary
+
+
+def _collect_demos(args) -> int:
+    _collect(args, Path(args.out))
+    return 0
+
+
+def _train_policy(args) -> int:
+    import time
+
+    from bridgelang.policies.learned.checkpoint import DEFAULT, WEIGHTS
+    from bridgelang.policies.learned.model import ModelConfig
+    from bridgelang.policies.learned.train import TrainConfig, train
+
+    data, out = Path(args.data), Path(args.out) if args.out else DEFAULT
+    collect_s = None
+    if not (data / "meta" / "info.json").exists():
+        t0 = time.perf_counter()
+        _collect(args, data)
+        collect_s = time.perf_counter() - t0
+    else:
+        print(f"using the demonstrations in {data} (remove the folder to collect them again)")
+    meta = train(data, out, ModelConfig(chunk=args.chunk), TrainConfig(epochs=args.epochs, seed=args.seed,
+                                                                       threads=args.threads, batch=args.batch))
+    size = (out / WEIGHTS).stat().st_size
+    print(f"train-policy: data collection {'%.0f s' % collect_s if collect_s is not None else 'skipped (reused)'}, "
+          f"training {meta['train_seconds']:.0f} s, checkpoint {out} ({size / 1e6:.2f} MB, {meta['parameters']:,} "
+          f"parameters, seed {args.seed})")
+    return 0
+
+
+def _demo_args(p) -> None:
+    p.add_argument("--suites", default="libero_spatial,libero_object,libero_goal,libero_10")
+    p.add_argument("--scenes", type=int, default=20, help="sampled scenes played per task (default 20)")
+    p.add_argument("--demo-seed", type=int, default=0, help="seeds the sampled scenes and the noise (default 0)")
+    p.add_argument("--noise", type=float, default=0.1, help="std of the DART noise on the motion deltas (default 0.1)")
+    p.add_argument("--noisy-fraction", type=float, default=0.5, help="share of the scenes played with noise (0.5)")
+    p.add_argument("--workers", type=int, default=2, help="processes, one pinned core each (default 2)")
+    p.add_argument("--sim", default=DEFAULT_SIM, choices=list(SIM_PATHS))
+
+
 def _planner_args(p) -> None:
     p.add_argument("--planner", default="scene", help="planner backend name (default: scene)")
     p.add_argument("--planner-option", action="append", default=[], metavar="KEY=VALUE", help="planner option, repeatable")
@@ -329,6 +397,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="let the checkpoint's own model code run (openvla-local needs it; read that code first)")
     p.add_argument("--policy-option", action="append", default=[], metavar="KEY=VALUE", help="policy option, repeatable")
     p.set_defaults(func=_serve_policy)
+    p = sub.add_parser("collect-demos", help="play the scripted reference policy on freshly sampled scenes into a "
+                                             "LeRobot-layout data set (never the evaluation init states)")
+    p.add_argument("--out", default="data/demos", help="the data set folder (default data/demos)")
+    _demo_args(p)
+    p.set_defaults(func=_collect_demos)
+    p = sub.add_parser("train-policy", help="train the learned-state policy (collecting its demonstrations first "
+                                            "if --data holds none)")
+    p.add_argument("--data", default="data/demos", help="the demonstrations (default data/demos; collected if absent)")
+    p.add_argument("--out", help="checkpoint folder (default: the one the policy loads, "
+                                 "bridgelang/policies/learned/checkpoint)")
+    p.add_argument("--epochs", type=int, default=15)
+    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--chunk", type=int, default=8, help="actions predicted per step (default 8)")
+    p.add_argument("--seed", type=int, default=0, help="initialisation, split and batch order (default 0)")
+    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    _demo_args(p)
+    p.set_defaults(func=_train_policy)
     p = sub.add_parser("gate", help="gate a run against the recorded baseline of its configuration (exit 1 on a regression)")
     p.add_argument("run", help="reports/<run-id>")
     _gate_args(p)

@@ -425,3 +425,31 @@ def test_openpi_camera_on_steps_send_robosuites_state_and_frames():
         loop.call_soon_threadsafe(task.cancel)
         thread.join(timeout=10)
         env.close()
+
+
+# ---- camera-on episodes are filmed while played ----------------------------------------------
+
+@pytest.mark.sim
+def test_a_camera_on_policys_episode_is_filmed_while_played(tmp_path):
+    """--video for a VLA: the MP4 comes from the frames the episode rendered (no replay)."""
+    import dataclasses
+
+    pytest.importorskip("imageio_ffmpeg")
+    from bridgelang.core.case import Case
+    from bridgelang.core.config import RunConfig
+    from bridgelang.runner.replay import live_video_lines
+    from bridgelang.runner.session import BenchSession
+    from bridgelang.runner.store import VIDEOS, read_lines
+
+    session = BenchSession(RunConfig(policy="standin-image", planner="none"), "live", tmp_path, video="all")
+    session.protocol = dataclasses.replace(session.protocol, max_steps={k: 5 for k in session.protocol.max_steps})
+    try:
+        record = session.run(Case.parse("libero_goal-t00-i00-s7-none"))
+    finally:
+        session.close()
+    run_dir = tmp_path / "live"
+    index = read_lines(run_dir / VIDEOS)
+    assert record.status == "ok" and record.steps == 5 and record.policy_kind == "stand-in"
+    assert index == [{"case_id": record.case_id, "video": f"videos/{record.case_id}.mp4", "live": True, "frames": 6}]
+    assert (run_dir / index[0]["video"]).stat().st_size > 1000  # the settled frame and one per step
+    assert "filmed while played, 6 frames" in live_video_lines(run_dir)[0]

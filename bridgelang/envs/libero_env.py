@@ -75,11 +75,25 @@ class LiberoEnv:
             raise ValueError(
                 f"init state {init_state} out of range for {self.task.key}: expected 0..{self.n_init_states - 1}"
             )
+        self._raw = self._seeded_reset(scene_seed)
+        self._raw = self._env.set_init_state(self._init_states[init_state])
+        self._after_reset()
+
+    def reset_sampled(self, scene_seed: int) -> np.ndarray:
+        """A fresh scene from LIBERO's own placement sampler, seeded, with no init state set:
+        for demonstrations, which must never start from an evaluation init state. Returns the
+        sampled MuJoCo state (``sim.get_state().flatten()``, the init states' format)."""
+        self._raw = self._seeded_reset(scene_seed)
+        self._after_reset()
+        return np.asarray(self._env.env.sim.get_state().flatten(), dtype=np.float64)
+
+    def _seeded_reset(self, scene_seed: int) -> dict:
         self.set_cameras(True)  # robosuite keeps an observable's enabled flag across resets
         del self._env.env.object_property_initializers[self._n_property_samplers:]
         seed_global_random(scene_seed)
-        self._env.reset()
-        self._raw = self._env.set_init_state(self._init_states[init_state])
+        return self._env.reset()
+
+    def _after_reset(self) -> None:
         self._scene = SceneView(self._env)  # hard resets rebuild the model: ids may change
         if self.sim != "stock":
             self._stepper = FastStepper(self._env.env, self.sim,

@@ -135,6 +135,18 @@ class SceneView:
     def has_joint(self, joint: str) -> bool:
         return joint in self._sim.model.joint_names
 
+    def articulated_joints(self) -> list[str]:
+        """The slide and hinge joints of the objects and fixtures (drawers, doors, knobs), in
+        model order: what moves besides free bodies and the robot."""
+        m, names = self._model, self._sim.model.joint_names
+        roots = {int(b): n for n, b in self._body_id.items()}
+        owner = dict(roots)
+        for b in range(m.nbody):  # children follow their parent (bodies are in tree order)
+            parent = int(m.body_parentid[b])
+            if b not in owner and parent in owner:
+                owner[b] = owner[parent]
+        return [names[j] for j in range(m.njnt) if int(m.jnt_type[j]) in (2, 3) and int(m.jnt_bodyid[j]) in owner]
+
     def joint_axis(self, joint: str) -> np.ndarray:
         """The joint's axis in world coordinates."""
         import mujoco

@@ -267,6 +267,9 @@ class SnapshotScene:
         """Where the joint's axis passes, in world coordinates (a hinge's pivot)."""
         return _arr(self._joint(joint, "joint_anchor")["anchor"])
 
+    def articulated_joints(self) -> list[str]:
+        return [j for j, d in self._joints.items() if d["type"] in ("slide", "hinge")]
+
     def joint_part_boxes(self, joint: str) -> list[Box]:
         """World boxes of the solid geoms on the body a joint moves (a drawer, a knob)."""
         j = self._joint(joint, "joint_part_boxes")

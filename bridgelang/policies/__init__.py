@@ -24,7 +24,7 @@ class PolicyInfo:
     """How a policy is labelled in every result, and what the env must give it."""
 
     name: str
-    kind: str  # "reference" (privileged, scripted), "baseline" (no model), "vla" or "stand-in" (tests)
+    kind: str  # "reference" (privileged, scripted), "baseline" (no model), "vla", "stand-in" (tests), "learned (...)"
     needs_cameras: bool
     privileged: bool  # receives the simulator's scene (object poses): only reference policies may
     deterministic: bool
@@ -76,6 +76,7 @@ class IdlePolicy:
 POLICIES = Registry("policy")
 POLICIES.register("scripted", "bridgelang.policies.scripted.policy:ScriptedPolicy")
 POLICIES.register("idle", IdlePolicy)
+POLICIES.register("learned-state", "bridgelang.policies.learned.policy:LearnedStatePolicy")
 POLICIES.register("standin-image", "bridgelang.policies.standin:StandinImagePolicy")
 POLICIES.register("openvla", "bridgelang.policies.openvla.client:OpenVLAClient")
 POLICIES.register("openvla-local", "bridgelang.policies.openvla.local:OpenVLALocal")

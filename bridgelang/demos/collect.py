@@ -1,0 +1,155 @@
+"""Demonstrations: the scripted reference policy plays freshly sampled scenes of every task.
+
+Scenes come from LIBERO's own placement sampler (``LiberoEnv.reset_sampled``) with seeds of
+their own namespace (``demo_seed``), never from the evaluation init states: evaluation stays on
+LIBERO's 50 fixed init states, as every published result. Each episode is played from the
+sampled scene through the protocol's settle, with the bare task instruction; only successful
+episodes are kept, and what was played, kept and refused is counted per task.
+
+Robustness (DART-style noise injection): on a fraction of the scenes (``noisy_fraction``)
+Gaussian noise of standard deviation ``noise`` is added to the 6 motion deltas the env receives,
+while the recorded label stays the expert's own action, so the learner sees states off the
+expert's path and the expert's way back. The scripted policy is closed-loop (its skills servo on
+the scene), so it labels the states the noise led to.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridgelang.demos.dataset import MAX_TOKENS, Episode
+
+
+def demo_seed(suite: str, task_id: int, k: int, seed: int) -> int:
+    """The seed of demonstration scene ``k``: its own namespace, apart from the cases' scene seeds."""
+    key = f"bridgelang-demo/{suite}/{task_id}/{k}/{seed}".encode()
+    return int.from_bytes(hashlib.sha256(key).digest()[:4], "big")
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    scenes: int = 20  # sampled scenes played per task
+    seed: int = 0
+    noise: float = 0.1  # std of the DART noise on the motion deltas
+    noisy_fraction: float = 0.5
+    protocol: str = "openvla"
+    sim: str = "fast"
+
+
+def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Episode], dict]:
+    """Play ``cfg.scenes`` sampled scenes of one task; (kept episodes, counts)."""
+    from bridgelang.envs import runtime
+
+    runtime.prepare()
+    from bridgelang.core.errors import Refusal
+    from bridgelang.envs.libero_env import LiberoEnv
+    from bridgelang.envs.protocol import SETTLE_ACTION, get_protocol
+    from bridgelang.envs.suites import get_task
+    from bridgelang.policies.learned.features import Layout, state_features, token_features
+    from bridgelang.policies.scripted.policy import ScriptedPolicy
+
+    protocol, task = get_protocol(cfg.protocol), get_task(suite, task_id)
+    counts = {"played": 0, "kept": 0, "failed": 0, "refused": 0, "errors": 0, "kept_noisy": 0, "played_noisy": 0,
+              "frames": 0}
+    kept: list[Episode] = []
+    start = time.perf_counter()
+    env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=cfg.sim)
+    try:
+        for k in range(cfg.scenes):
+            seed = demo_seed(suite, task_id, k, cfg.seed)
+            noisy = is_noisy(k, cfg.noisy_fraction)
+            counts["played"] += 1
+            counts["played_noisy"] += int(noisy)
+            try:
+                initial = env.reset_sampled(seed)
+                for _ in range(protocol.settle_steps):
+                    env.step(SETTLE_ACTION)
+                layout = Layout.of(env.scene)
+                if len(layout.tokens) > MAX_TOKENS:
+                    raise ValueError(f"{task.key} has {len(layout.tokens)} tokens, more than {MAX_TOKENS}")
+                ep = Episode(suite, task_id, task.language, seed, cfg.noise if noisy else 0.0, layout.names, initial)
+                policy = ScriptedPolicy()
+                policy.reset(task.language, seed, suite=suite)
+                rng = np.random.default_rng(seed)
+                success = False
+                for _ in range(protocol.max_steps_for(suite)):
+                    obs = env.observation(task.language, privileged=True)
+                    action = np.asarray(policy.act(obs), dtype=np.float64)
+                    executed = action.copy()
+                    if noisy:
+                        executed[:6] = np.clip(executed[:6] + rng.normal(0.0, cfg.noise, 6), -1.0, 1.0)
+                    ep.add(state_features(env.scene), token_features(env.scene, layout), action, executed)
+                    env.step(executed)
+                    if env.success():
+                        success = True
+                        break
+            except Refusal:
+                counts["refused"] += 1
+                continue
+            except Exception:  # noqa: BLE001 - a broken episode is counted and the env rebuilt
+                counts["errors"] += 1
+                env.close()
+                env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=cfg.sim)
+                continue
+            if success:
+                kept.append(ep)
+                counts["kept"] += 1
+                counts["kept_noisy"] += int(noisy)
+                counts["frames"] += len(ep)
+            else:
+                counts["failed"] += 1
+    finally:
+        env.close()
+    counts["seconds"] = round(time.perf_counter() - start, 1)
+    return kept, counts
+
+
+def is_noisy(k: int, fraction: float) -> bool:
+    """Scenes 0, 1, 2, ... get noise evenly spread at ``fraction`` (0.5: every second one)."""
+    return fraction > 0 and (k * fraction) % 1.0 >= 1.0 - fraction - 1e-9
+
+
+def _collect_one(args):
+    return args[:2], collect_task(*args)
+
+
+def collect(root, suites: list[str], cfg: CollectConfig, workers: int = 2, progress=None) -> dict:
+    """Collect every task of ``suites`` into the data set at ``root``; returns the collection summary."""
+    from bridgelang.demos.dataset import DatasetWriter
+    from bridgelang.envs.suites import tasks
+
+    jobs = [(s, t.task_id, cfg) for s in suites for t in tasks(s)]
+    writer, per_task, start = DatasetWriter(root), {}, time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers, initializer=_pin_worker) as pool:
+        for (suite, task_id), (episodes, counts) in pool.map(_collect_one, jobs):
+            for ep in episodes:
+                writer.write(ep)
+            per_task[f"{suite}-t{task_id:02d}"] = counts
+            if progress is not None:
+                progress(suite, task_id, counts)
+    totals = {k: sum(c[k] for c in per_task.values()) for k in ("played", "kept", "failed", "refused", "errors",
+                                                                  "played_noisy", "kept_noisy", "frames")}
+    summary = {"config": cfg.__dict__, "suites": suites, "workers": workers,
+               "seconds": round(time.perf_counter() - start, 1), "totals": totals, "per_task": per_task}
+    writer.close(summary)
+    return summary
+
+
+
+def _pin_worker() -> None:
+    """One thread per worker process, each on its own core (as the bench's xdist workers)."""
+    import multiprocessing
+    import os
+
+    from bridgelang.envs import runtime
+
+    runtime.prepare()
+    ident = multiprocessing.current_process()._identity
+    if ident and hasattr(os, "sched_setaffinity"):
+        cores = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cores[(ident[0] - 1) % len(cores)]})

@@ -1,0 +1,60 @@
+"""The ``learned-state`` network: a small transformer over [instruction, state, scene tokens]
+that predicts a chunk of actions.
+
+Inputs are the frozen encoder's 384-d vectors (the instruction; each token's name) and the
+numeric features of ``features.py``, standardised with the training data's statistics (kept in
+the checkpoint). The instruction token, the state token and the scene tokens are projected to
+``d_model``, given a learned type embedding, and mixed by ``layers`` of self-attention; the state
+token's output predicts ``chunk`` future actions (6 deltas and the gripper).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from bridgelang.policies.learned.features import STATE_DIM, TOKEN_DIM, TextEncoder
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    d_model: int = 64  # small on purpose: it trains on two CPU cores in minutes
+    layers: int = 2
+    heads: int = 4
+    ff: int = 128
+    dropout: float = 0.1
+    chunk: int = 8
+    text_dim: int = TextEncoder.DIM
+    token_dim: int = TOKEN_DIM
+    state_dim: int = STATE_DIM
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class StatePolicyNet(nn.Module):
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.d_model
+        self.text = nn.Linear(cfg.text_dim, d)
+        self.name = nn.Linear(cfg.text_dim, d)
+        self.numeric = nn.Sequential(nn.Linear(cfg.token_dim, d), nn.GELU(), nn.Linear(d, d))
+        self.state = nn.Sequential(nn.Linear(cfg.state_dim, d), nn.GELU(), nn.Linear(d, d))
+        self.role = nn.Embedding(3, d)  # instruction, state, scene token
+        layer = nn.TransformerEncoderLayer(d, cfg.heads, cfg.ff, cfg.dropout, batch_first=True, norm_first=True)
+        self.encoder = nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)
+        self.head = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, cfg.ff), nn.GELU(), nn.Linear(cfg.ff, cfg.chunk * 7))
+
+    def forward(self, text, state, names, tokens, mask):
+        """text (B, 384), state (B, S), names (B, T, 384), tokens (B, T, F), mask (B, T) True = padding
+        -> (B, chunk, 7)."""
+        b = text.shape[0]
+        types = self.role.weight
+        seq = torch.cat([(self.text(text) + types[0])[:, None], (self.state(state) + types[1])[:, None],
+                         self.name(names) + self.numeric(tokens) + types[2]], dim=1)
+        pad = torch.cat([torch.zeros(b, 2, dtype=torch.bool, device=mask.device), mask], dim=1)
+        out = self.encoder(seq, src_key_padding_mask=pad)
+        return self.head(out[:, 1]).view(b, self.cfg.chunk, 7)

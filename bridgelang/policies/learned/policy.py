@@ -1,0 +1,99 @@
+"""``learned-state``: a policy that learned its language conditioning from demonstrations.
+
+Not a VLA and not vision: it reads the privileged scene (object poses, joint positions) as
+object-centric tokens, and every record and table labels it ``learned (privileged state, not
+vision)``. What it shares with a frozen VLA is the part this benchmark measures: it hears the
+instruction *exactly as given* (the plan fused in, or not) through a frozen pretrained text
+encoder, and was trained on bare task instructions only. So how its success moves with the
+appended text is a measurement, not a construction (the scripted reference policy follows a
+plan only when it compiles into its skills).
+
+Each step it predicts a chunk of actions and plays the first (closed loop); the gripper is the
+sign of its prediction. Deterministic: no sampling, the seed is unused.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from bridgelang.policies import PolicyInfo
+
+KIND = "learned (privileged state, not vision)"
+
+
+class LearnedStatePolicy:
+    info = PolicyInfo("learned-state", KIND, needs_cameras=False, privileged=True, deterministic=True,
+                      description="object-centric transformer trained on scripted demonstrations; frozen MiniLM text encoder")
+
+    def __init__(self, checkpoint: str = "", threads: int | str = 1):
+        from bridgelang.policies.learned.checkpoint import DEFAULT
+
+        self.path = Path(checkpoint) if checkpoint else DEFAULT
+        self.threads = int(threads)
+        self._net = self._meta = None
+        self._encoder = None
+        self._text = self._layout = self._names = None
+        self._instruction = ""
+
+    def health(self) -> None:
+        self._load()
+
+    def _load(self) -> None:
+        if self._net is not None:
+            return
+        import torch
+
+        from bridgelang.policies.learned.checkpoint import load_checkpoint
+        from bridgelang.policies.learned.features import TextEncoder
+
+        torch.set_num_threads(self.threads)
+        self._net, self._meta = load_checkpoint(self.path)
+        s = self._meta["stats"]
+        self._stats = {k: np.asarray(v, dtype=np.float32) for k, v in s.items()}
+        self._encoder = TextEncoder()
+
+    @property
+    def meta(self) -> dict:
+        self._load()
+        return self._meta
+
+    def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
+        self._load()
+        self._instruction = instruction
+        self._text = self._encoder([instruction])  # exactly as given: the plan fused in, or not
+        self._layout = None
+
+    def act(self, obs) -> np.ndarray:
+        import torch
+
+        from bridgelang.demos.dataset import MAX_TOKENS
+        from bridgelang.policies.learned.features import Layout, state_features, token_features
+
+        scene = obs.scene
+        if scene is None:
+            raise ValueError("the learned-state policy needs the privileged scene (privileged=True)")
+        if self._layout is None:
+            self._layout = Layout.of(scene)
+            if len(self._layout.tokens) > MAX_TOKENS:
+                raise ValueError(f"the scene has {len(self._layout.tokens)} tokens; the policy takes at most {MAX_TOKENS}")
+            self._names = self._encoder(self._layout.names)
+        st = self._stats
+        n = len(self._layout.tokens)
+        tokens = np.zeros((1, MAX_TOKENS, st["token_mean"].shape[0]), dtype=np.float32)
+        tokens[0, :n] = (token_features(scene, self._layout) - st["token_mean"]) / st["token_std"]
+        names = np.zeros((1, MAX_TOKENS, self._names.shape[1]), dtype=np.float32)
+        names[0, :n] = self._names
+        mask = np.ones((1, MAX_TOKENS), dtype=bool)
+        mask[0, :n] = False
+        state = ((state_features(scene) - st["state_mean"]) / st["state_std"])[None]
+        with torch.no_grad():
+            chunk = self._net(torch.from_numpy(self._text), torch.from_numpy(state.astype(np.float32)),
+                              torch.from_numpy(names), torch.from_numpy(tokens), torch.from_numpy(mask))[0].numpy()
+        action = np.clip(chunk[0].astype(np.float64), -1.0, 1.0)
+        action[6] = 1.0 if action[6] > 0 else -1.0
+        return action
+
+    def close(self) -> None:
+        pass
