@@ -272,7 +272,7 @@ def _collect(args, out: Path) -> dict:
     def progress(suite, task_id, c):
         print(f"  {suite}-t{task_id:02d}: kept {c['kept']}/{c['played']} (failed {c['failed']}, refused {c['refused']}, "
               f"errors {c['errors']}; noisy kept {c['kept_noisy']}/{c['played_noisy']}), {c['frames']} frames, "
-              f"{c['seconds']:.0f} s", flush=True)
+              f"{c['seconds']:.0f} s" + (f"; first error: {c['first_error']}" if c.get("first_error") else ""), flush=True)
 
     summary = collect(out, suites, cfg, workers=args.workers, progress=progress)
     t = summary["totals"]

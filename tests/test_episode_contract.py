@@ -136,6 +136,9 @@ def test_replay_writes_a_video_of_a_failed_case_that_retraces_its_record(tmp_pat
     assert frames[0].std() > 10  # a picture of the scene, not a blank buffer
 
 
+NEEDS_BACKEND = {"openvla": {}, "openpi": {}, "openvla-local": {"path": "a-checkpoint-folder"}}
+
+
 def test_no_registered_non_privileged_policy_receives_an_object_pose():
     """Over every registered policy: a non-privileged one gets images and proprioception only;
     nothing in its observation (any field, any key) carries an object's pose."""
@@ -149,8 +152,10 @@ def test_no_registered_non_privileged_policy_receives_an_object_pose():
 
     with LiberoEnv(get_task("libero_goal", 8), cameras=True, camera_size=64) as env:
         for name in POLICIES.names():
-            policy, seen = POLICIES.build(name), []
-            act = policy.act
+            policy, seen = POLICIES.build(name, **NEEDS_BACKEND.get(name, {})), []
+            # a client of a server or checkpoint gets the observation as any policy does; what it
+            # would send on is built from that (its own tests run it against stand-in servers)
+            act = (lambda obs: np.array([0, 0, 0, 0, 0, 0, -1.0])) if name in NEEDS_BACKEND else policy.act
             policy.act = lambda obs, act=act: (seen.append(obs), act(obs))[1]
             rec = run_episode(env, policy, record(task_id=8, instruction="put the bowl on the plate", max_steps=3),
                               get_protocol("openvla"))

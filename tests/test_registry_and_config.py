@@ -79,7 +79,7 @@ def test_shards_split_every_task_evenly_and_join_to_the_whole():
 def test_config_rejects_bad_values_with_the_valid_ones():
     with pytest.raises(UnknownNameError, match="libero_10"):
         BenchConfig(suites=("libero_1O",))
-    with pytest.raises(UnknownNameError, match="available: idle, scripted"):
+    with pytest.raises(UnknownNameError, match="available: idle, .*openvla.*scripted"):
         RunConfig(policy="openvl")
     with pytest.raises(ValueError, match="init states must be in 0..49"):
         BenchConfig(init_states=(50,))

@@ -2,7 +2,8 @@
 
 Scenes come from LIBERO's own placement sampler (``LiberoEnv.reset_sampled``) with seeds of
 their own namespace (``demo_seed``), never from the evaluation init states: evaluation stays on
-LIBERO's 50 fixed init states, as every published result. Each episode is played from the
+LIBERO's 50 fixed init states, as every published result. Every sampled scene is compared with
+the task's evaluation init states; one equal to any of them is dropped and counted. Each episode is played from the
 sampled scene through the protocol's settle, with the bare task instruction; only successful
 episodes are kept, and what was played, kept and refused is counted per task.
 
@@ -41,6 +42,17 @@ class CollectConfig:
     sim: str = "fast"
 
 
+EVAL_STATE_TOLERANCE = 1e-6  # closer than this in every qpos coordinate counts as the same scene
+
+
+def distance_to_eval_states(state: np.ndarray, eval_states: np.ndarray) -> float:
+    """The smallest max-abs qpos difference between a sampled MuJoCo state and the task's
+    evaluation init states (both ``sim.get_state().flatten()``: time, qpos, qvel)."""
+    eval_states = np.asarray(eval_states, dtype=np.float64)
+    nq = (eval_states.shape[1] - 1) // 2
+    return float(np.min(np.max(np.abs(eval_states[:, 1:1 + nq] - state[1:1 + nq]), axis=1)))
+
+
 def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Episode], dict]:
     """Play ``cfg.scenes`` sampled scenes of one task; (kept episodes, counts)."""
     from bridgelang.envs import runtime
@@ -49,13 +61,14 @@ def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Epi
     from bridgelang.core.errors import Refusal
     from bridgelang.envs.libero_env import LiberoEnv
     from bridgelang.envs.protocol import SETTLE_ACTION, get_protocol
-    from bridgelang.envs.suites import get_task
+    from bridgelang.envs.suites import get_task, init_states
     from bridgelang.policies.learned.features import Layout, state_features, token_features
     from bridgelang.policies.scripted.policy import ScriptedPolicy
 
     protocol, task = get_protocol(cfg.protocol), get_task(suite, task_id)
     counts = {"played": 0, "kept": 0, "failed": 0, "refused": 0, "errors": 0, "kept_noisy": 0, "played_noisy": 0,
-              "frames": 0}
+              "frames": 0, "equal_to_eval_state": 0, "min_distance_to_eval": float("inf")}
+    eval_states = np.asarray(init_states(suite, task_id))
     kept: list[Episode] = []
     start = time.perf_counter()
     env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=cfg.sim)
@@ -67,6 +80,11 @@ def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Epi
             counts["played_noisy"] += int(noisy)
             try:
                 initial = env.reset_sampled(seed)
+                distance = distance_to_eval_states(initial, eval_states)
+                counts["min_distance_to_eval"] = min(counts["min_distance_to_eval"], distance)
+                if distance < EVAL_STATE_TOLERANCE:  # never train on an evaluation scene
+                    counts["equal_to_eval_state"] += 1
+                    continue
                 for _ in range(protocol.settle_steps):
                     env.step(SETTLE_ACTION)
                 layout = Layout.of(env.scene)
@@ -91,8 +109,9 @@ def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Epi
             except Refusal:
                 counts["refused"] += 1
                 continue
-            except Exception:  # noqa: BLE001 - a broken episode is counted and the env rebuilt
+            except Exception as exc:  # noqa: BLE001 - a broken episode is counted and the env rebuilt
                 counts["errors"] += 1
+                counts.setdefault("first_error", f"{type(exc).__name__}: {exc}"[:300])
                 env.close()
                 env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=cfg.sim)
                 continue
@@ -133,7 +152,9 @@ def collect(root, suites: list[str], cfg: CollectConfig, workers: int = 2, progr
             if progress is not None:
                 progress(suite, task_id, counts)
     totals = {k: sum(c[k] for c in per_task.values()) for k in ("played", "kept", "failed", "refused", "errors",
-                                                                  "played_noisy", "kept_noisy", "frames")}
+                                                                  "played_noisy", "kept_noisy", "frames",
+                                                                  "equal_to_eval_state")}
+    totals["min_distance_to_eval"] = min(c["min_distance_to_eval"] for c in per_task.values())
     summary = {"config": cfg.__dict__, "suites": suites, "workers": workers,
                "seconds": round(time.perf_counter() - start, 1), "totals": totals, "per_task": per_task}
     writer.close(summary)

@@ -38,7 +38,8 @@ class Layout:
     @classmethod
     def of(cls, scene) -> "Layout":
         tokens = [("object", n, words(c)) for n, c in scene.objects.items()]
-        tokens += [("fixture", n, words(c)) for n, c in scene.fixtures.items() if c != "table"]
+        # the table is everywhere and the floor has no body: neither says anything about the task
+        tokens += [("fixture", n, words(c)) for n, c in scene.fixtures.items() if c != "table" and scene.has_body(n)]
         tokens += [("joint", j, words(j)) for j in scene.articulated_joints()]
         return cls(tuple(tokens))
 

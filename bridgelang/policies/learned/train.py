@@ -89,6 +89,15 @@ def input_stats(a: Arrays, train_rows: np.ndarray) -> dict:
             "token_mean": tok.mean(0).tolist(), "token_std": np.maximum(tok.std(0), 1e-3).tolist()}
 
 
+def collection_summary(root: Path) -> dict:
+    """What collect-demos played and kept (its totals, config and seconds), for the checkpoint."""
+    path = Path(root) / "meta" / "collection.json"
+    if not path.exists():
+        return {}
+    c = json.loads(path.read_text())
+    return {k: c.get(k) for k in ("config", "suites", "seconds", "totals")}
+
+
 def data_hash(root: Path) -> str:
     h = hashlib.sha256()
     for f in sorted(Path(root).glob("meta/*.json*")):
@@ -157,7 +166,7 @@ def train(root: Path, out: Path, model_cfg=None, cfg: TrainConfig = TrainConfig(
     meta = {"model": model_cfg.as_dict(), "train": asdict(cfg), "stats": stats, "encoder": ENCODER,
             "data": {"root_name": Path(root).name, "hash": data_hash(root), "episodes": int(len(episodes)),
                      "frames": int(len(a.state)), "tasks": int(len(a.text_table))},
-            "train_seconds": round(seconds, 1), "curve": curve,
+            "collection": collection_summary(root), "train_seconds": round(seconds, 1), "curve": curve,
             "parameters": int(sum(p.numel() for p in net.parameters()))}
     from bridgelang.policies.learned.checkpoint import save_checkpoint
 
