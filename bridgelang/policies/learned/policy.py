@@ -27,11 +27,17 @@ class LearnedStatePolicy:
     info = PolicyInfo("learned-state", KIND, needs_cameras=False, privileged=True, deterministic=True,
                       description="object-centric transformer trained on scripted demonstrations; frozen MiniLM text encoder")
 
-    def __init__(self, checkpoint: str = "", threads: int | str = 1):
+    def __init__(self, checkpoint: str = "", threads: int | str = 1, ensemble: float | str = 0.0):
         from bridgelang.policies.learned.checkpoint import DEFAULT
 
         self.path = Path(checkpoint) if checkpoint else DEFAULT
         self.threads = int(threads)
+        # temporal ensembling (ACT): the step's action averaged over the chunks that predicted it,
+        # weight exp(-ensemble * age); 0 plays each new chunk's first action alone
+        self.ensemble = float(ensemble)
+        if self.ensemble < 0:
+            raise ValueError(f"ensemble must be >= 0, got {ensemble}")
+        self._past: list = []
         self._net = self._meta = None
         self._encoder = None
         self._text = self._layout = self._names = None
@@ -63,7 +69,7 @@ class LearnedStatePolicy:
         self._load()
         self._instruction = instruction
         self._text = self._encoder([instruction])  # exactly as given: the plan fused in, or not
-        self._layout = None
+        self._layout, self._past = None, []
 
     def act(self, obs) -> np.ndarray:
         import torch
@@ -91,9 +97,16 @@ class LearnedStatePolicy:
         with torch.no_grad():
             chunk = self._net(torch.from_numpy(self._text), torch.from_numpy(state.astype(np.float32)),
                               torch.from_numpy(names), torch.from_numpy(tokens), torch.from_numpy(mask))[0].numpy()
-        action = np.clip(chunk[0].astype(np.float64), -1.0, 1.0)
+        action = self._blend(chunk.astype(np.float64)) if self.ensemble > 0 else chunk[0].astype(np.float64)
+        action = np.clip(action, -1.0, 1.0)
         action[6] = 1.0 if action[6] > 0 else -1.0
         return action
+
+    def _blend(self, chunk: np.ndarray) -> np.ndarray:
+        self._past = [c[1:] for c in self._past if len(c) > 1] + [chunk]  # each past chunk, advanced a step
+        ages = np.arange(len(self._past))[::-1]  # the newest chunk has age 0
+        w = np.exp(-self.ensemble * ages)
+        return np.sum([wi * c[0] for wi, c in zip(w, self._past)], axis=0) / w.sum()
 
     def close(self) -> None:
         pass
