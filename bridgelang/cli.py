@@ -302,7 +302,8 @@ def _train_policy(args) -> int:
         collect_s = time.perf_counter() - t0
     else:
         print(f"using the demonstrations in {data} (remove the folder to collect them again)")
-    meta = train(data, out, ModelConfig(chunk=args.chunk), TrainConfig(epochs=args.epochs, seed=args.seed,
+    meta = train(data, out, ModelConfig(chunk=args.chunk, d_model=args.d_model, layers=args.layers, ff=2 * args.d_model),
+                 TrainConfig(epochs=args.epochs, seed=args.seed,
                                                                        threads=args.threads, batch=args.batch))
     size = (out / WEIGHTS).stat().st_size
     print(f"train-policy: data collection {'%.0f s' % collect_s if collect_s is not None else 'skipped (reused)'}, "
@@ -407,9 +408,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", default="data/demos", help="the demonstrations (default data/demos; collected if absent)")
     p.add_argument("--out", help="checkpoint folder (default: the one the policy loads, "
                                  "bridgelang/policies/learned/checkpoint)")
-    p.add_argument("--epochs", type=int, default=15)
+    p.add_argument("--epochs", type=int, default=20)
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--chunk", type=int, default=8, help="actions predicted per step (default 8)")
+    p.add_argument("--d-model", type=int, default=64, help="transformer width (default 64; feed-forward 2x)")
+    p.add_argument("--layers", type=int, default=2, help="transformer layers (default 2)")
     p.add_argument("--seed", type=int, default=0, help="initialisation, split and batch order (default 0)")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     _demo_args(p)

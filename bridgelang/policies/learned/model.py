@@ -3,7 +3,8 @@ that predicts a chunk of actions.
 
 Inputs are the frozen encoder's 384-d vectors (the instruction; each token's name) and the
 numeric features of ``features.py``, standardised with the training data's statistics (kept in
-the checkpoint). The instruction token, the state token and the scene tokens are projected to
+the checkpoint); with ``prev_action`` the action sent at the previous step is part of the state.
+The instruction token, the state token and the scene tokens are projected to
 ``d_model``, given a learned type embedding, and mixed by ``layers`` of self-attention; the state
 token's output predicts ``chunk`` future actions (6 deltas and the gripper).
 """
@@ -20,15 +21,20 @@ from bridgelang.policies.learned.features import STATE_DIM, TOKEN_DIM, TextEncod
 
 @dataclass(frozen=True)
 class ModelConfig:
-    d_model: int = 64  # small on purpose: it trains on two CPU cores in minutes
+    d_model: int = 64  # small: it trains on two CPU cores in about ten minutes
     layers: int = 2
     heads: int = 4
     ff: int = 128
     dropout: float = 0.1
     chunk: int = 8
+    prev_action: bool = True  # the action sent last step joins the state: it says which phase a skill is in
     text_dim: int = TextEncoder.DIM
     token_dim: int = TOKEN_DIM
     state_dim: int = STATE_DIM
+
+    @property
+    def input_state_dim(self) -> int:
+        return self.state_dim + (7 if self.prev_action else 0)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -42,7 +48,7 @@ class StatePolicyNet(nn.Module):
         self.text = nn.Linear(cfg.text_dim, d)
         self.name = nn.Linear(cfg.text_dim, d)
         self.numeric = nn.Sequential(nn.Linear(cfg.token_dim, d), nn.GELU(), nn.Linear(d, d))
-        self.state = nn.Sequential(nn.Linear(cfg.state_dim, d), nn.GELU(), nn.Linear(d, d))
+        self.state = nn.Sequential(nn.Linear(cfg.input_state_dim, d), nn.GELU(), nn.Linear(d, d))
         self.role = nn.Embedding(3, d)  # instruction, state, scene token
         layer = nn.TransformerEncoderLayer(d, cfg.heads, cfg.ff, cfg.dropout, batch_first=True, norm_first=True)
         self.encoder = nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)

@@ -70,6 +70,7 @@ class LearnedStatePolicy:
         self._instruction = instruction
         self._text = self._encoder([instruction])  # exactly as given: the plan fused in, or not
         self._layout, self._past = None, []
+        self._prev = np.array([0, 0, 0, 0, 0, 0, -1.0], dtype=np.float32)  # the settle action came last
 
     def act(self, obs) -> np.ndarray:
         import torch
@@ -93,13 +94,17 @@ class LearnedStatePolicy:
         names[0, :n] = self._names
         mask = np.ones((1, MAX_TOKENS), dtype=bool)
         mask[0, :n] = False
-        state = ((state_features(scene) - st["state_mean"]) / st["state_std"])[None]
+        raw_state = state_features(scene)
+        if self._net.cfg.prev_action:
+            raw_state = np.concatenate([raw_state, self._prev])
+        state = ((raw_state - st["state_mean"]) / st["state_std"])[None]
         with torch.no_grad():
             chunk = self._net(torch.from_numpy(self._text), torch.from_numpy(state.astype(np.float32)),
                               torch.from_numpy(names), torch.from_numpy(tokens), torch.from_numpy(mask))[0].numpy()
         action = self._blend(chunk.astype(np.float64)) if self.ensemble > 0 else chunk[0].astype(np.float64)
         action = np.clip(action, -1.0, 1.0)
         action[6] = 1.0 if action[6] > 0 else -1.0
+        self._prev = action.astype(np.float32)
         return action
 
     def _blend(self, chunk: np.ndarray) -> np.ndarray:
