@@ -156,6 +156,8 @@ def test_no_registered_non_privileged_policy_receives_an_object_pose():
             # a client of a server or checkpoint gets the observation as any policy does; what it
             # would send on is built from that (its own tests run it against stand-in servers)
             act = (lambda obs: np.array([0, 0, 0, 0, 0, 0, -1.0])) if name in NEEDS_BACKEND else policy.act
+            if name in NEEDS_BACKEND:  # no server or checkpoint to reset against
+                policy.reset = lambda instruction, seed, suite="": None
             policy.act = lambda obs, act=act: (seen.append(obs), act(obs))[1]
             rec = run_episode(env, policy, record(task_id=8, instruction="put the bowl on the plate", max_steps=3),
                               get_protocol("openvla"))
