@@ -302,7 +302,8 @@ def _train_policy(args) -> int:
         collect_s = time.perf_counter() - t0
     else:
         print(f"using the demonstrations in {data} (remove the folder to collect them again)")
-    meta = train(data, out, ModelConfig(chunk=args.chunk, d_model=args.d_model, layers=args.layers, ff=2 * args.d_model),
+    meta = train(data, out, ModelConfig(chunk=args.chunk, d_model=args.d_model, layers=args.layers, ff=2 * args.d_model,
+                                        prev_action=args.prev_action),
                  TrainConfig(epochs=args.epochs, seed=args.seed,
                                                                        threads=args.threads, batch=args.batch))
     size = (out / WEIGHTS).stat().st_size
@@ -413,6 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--chunk", type=int, default=8, help="actions predicted per step (default 8)")
     p.add_argument("--d-model", type=int, default=64, help="transformer width (default 64; feed-forward 2x)")
     p.add_argument("--layers", type=int, default=2, help="transformer layers (default 2)")
+    p.add_argument("--prev-action", action="store_true", help="give the model the action sent last step")
     p.add_argument("--seed", type=int, default=0, help="initialisation, split and batch order (default 0)")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     _demo_args(p)

@@ -27,7 +27,9 @@ class ModelConfig:
     ff: int = 128
     dropout: float = 0.1
     chunk: int = 8
-    prev_action: bool = True  # the action sent last step joins the state: it says which phase a skill is in
+    # the action sent last step joins the state (it says which phase a skill is in); off by default:
+    # it lowered the validation loss (0.102 -> 0.086) and broke the closed loop (copying itself)
+    prev_action: bool = False
     text_dim: int = TextEncoder.DIM
     token_dim: int = TOKEN_DIM
     state_dim: int = STATE_DIM

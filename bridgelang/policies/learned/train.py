@@ -56,7 +56,7 @@ class Arrays:
 SETTLE = np.array([0, 0, 0, 0, 0, 0, -1.0], dtype=np.float32)  # what the env got before the first step
 
 
-def load_arrays(root: Path, chunk: int, encoder: TextEncoder, prev_action: bool = True) -> Arrays:
+def load_arrays(root: Path, chunk: int, encoder: TextEncoder, prev_action: bool = False) -> Arrays:
     episodes, frames = read_episodes(root), read_frames(root)
     texts = sorted({e["tasks"][0] for e in episodes})
     names = sorted({n for e in episodes for n in e["token_names"]} | {""})
