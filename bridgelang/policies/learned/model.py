@@ -21,10 +21,10 @@ from bridgelang.policies.learned.features import STATE_DIM, TOKEN_DIM, TextEncod
 
 @dataclass(frozen=True)
 class ModelConfig:
-    d_model: int = 64  # small: it trains on two CPU cores in about ten minutes
-    layers: int = 2
+    d_model: int = 128  # the shipped checkpoint's; 64 x 2 layers trains 5x faster and plays far worse
+    layers: int = 3
     heads: int = 4
-    ff: int = 128
+    ff: int = 256
     dropout: float = 0.1
     chunk: int = 8
     # the action sent last step joins the state (it says which phase a skill is in); off by default:

@@ -35,7 +35,7 @@ class TrainConfig:
     weight_decay: float = 1e-4
     seed: int = 0
     val_fraction: float = 0.05
-    threads: int = 2
+    threads: int = 1
 
 
 @dataclass
