@@ -8,8 +8,11 @@ encoder, and was trained on bare task instructions only. So how its success move
 appended text is a measurement, not a construction (the scripted reference policy follows a
 plan only when it compiles into its skills).
 
-Each step it predicts a chunk of actions and plays the first (closed loop); the gripper is the
-sign of its prediction. Deterministic: no sampling, the seed is unused.
+It predicts a chunk of 8 actions and plays the first ``replan`` (6) of them before it predicts
+again. On libero_spatial + libero_goal init states 2-4 (60 episodes) closed loop (``replan=1``)
+succeeded 22 times, ``replan`` 4 / 6 / 8 33 / 37 / 35 times: playing part of a chunk open loop
+damps the step-to-step errors a behaviour-cloned policy compounds (ACT's finding).
+The gripper is the sign of its prediction. Deterministic: no sampling, the seed is unused.
 """
 
 from __future__ import annotations
@@ -27,7 +30,8 @@ class LearnedStatePolicy:
     info = PolicyInfo("learned-state", KIND, needs_cameras=False, privileged=True, deterministic=True,
                       description="object-centric transformer trained on scripted demonstrations; frozen MiniLM text encoder")
 
-    def __init__(self, checkpoint: str = "", threads: int | str = 1, ensemble: float | str = 0.0):
+    def __init__(self, checkpoint: str = "", threads: int | str = 1, ensemble: float | str = 0.0,
+                 replan: int | str = 6):
         from bridgelang.policies.learned.checkpoint import DEFAULT
 
         self.path = Path(checkpoint) if checkpoint else DEFAULT
@@ -37,7 +41,12 @@ class LearnedStatePolicy:
         self.ensemble = float(ensemble)
         if self.ensemble < 0:
             raise ValueError(f"ensemble must be >= 0, got {ensemble}")
+        # how many actions of a chunk are played before the next prediction (1: closed loop)
+        self.replan = int(replan)
+        if self.replan < 1:
+            raise ValueError(f"replan must be >= 1, got {replan}")
         self._past: list = []
+        self._queue: list = []
         self._net = self._meta = None
         self._encoder = None
         self._text = self._layout = self._names = None
@@ -69,10 +78,22 @@ class LearnedStatePolicy:
         self._load()
         self._instruction = instruction
         self._text = self._encoder([instruction])  # exactly as given: the plan fused in, or not
-        self._layout, self._past = None, []
+        self._layout, self._past, self._queue = None, [], []
         self._prev = np.array([0, 0, 0, 0, 0, 0, -1.0], dtype=np.float32)  # the settle action came last
 
     def act(self, obs) -> np.ndarray:
+        if not self._queue:
+            chunk = self._predict(obs)
+            if self.ensemble > 0:
+                self._queue = [self._blend(chunk.astype(np.float64))]
+            else:
+                self._queue = list(chunk[: self.replan].astype(np.float64))
+        action = np.clip(self._queue.pop(0), -1.0, 1.0)
+        action[6] = 1.0 if action[6] > 0 else -1.0
+        self._prev = action.astype(np.float32)
+        return action
+
+    def _predict(self, obs) -> np.ndarray:
         import torch
 
         from bridgelang.demos.dataset import MAX_TOKENS
@@ -99,13 +120,8 @@ class LearnedStatePolicy:
             raw_state = np.concatenate([raw_state, self._prev])
         state = ((raw_state - st["state_mean"]) / st["state_std"])[None]
         with torch.no_grad():
-            chunk = self._net(torch.from_numpy(self._text), torch.from_numpy(state.astype(np.float32)),
-                              torch.from_numpy(names), torch.from_numpy(tokens), torch.from_numpy(mask))[0].numpy()
-        action = self._blend(chunk.astype(np.float64)) if self.ensemble > 0 else chunk[0].astype(np.float64)
-        action = np.clip(action, -1.0, 1.0)
-        action[6] = 1.0 if action[6] > 0 else -1.0
-        self._prev = action.astype(np.float32)
-        return action
+            return self._net(torch.from_numpy(self._text), torch.from_numpy(state.astype(np.float32)),
+                             torch.from_numpy(names), torch.from_numpy(tokens), torch.from_numpy(mask))[0].numpy()
 
     def _blend(self, chunk: np.ndarray) -> np.ndarray:
         self._past = [c[1:] for c in self._past if len(c) > 1] + [chunk]  # each past chunk, advanced a step
