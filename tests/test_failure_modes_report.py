@@ -109,3 +109,53 @@ def test_report_of_a_recorded_run_labels_its_failures_and_links_its_videos(tmp_p
     assert "| libero_goal | t01    | 0.0% [0.0, 49.0] n=4 |" in md  # 0/4 per task, with its interval
     assert f"[{failed[0]}](../goal-planted/videos/{failed[0]}.mp4) (failure)" in md
     assert f"href='../goal-planted/videos/{failed[0]}.mp4'" in page
+
+
+def _replay_run(tmp_path, outcome, seed=8):
+    """`none` played again under another seed, as `--modes none --seeds 8` writes it."""
+    run = tmp_path / "replay"
+    run.mkdir()
+    (run / "run.json").write_text(json.dumps({"run_id": "replay", "commit": "abc1234", "config": {}, "versions": {}}))
+    lines = [record(run_id="replay", task_id=t, init_state=i, seed=seed, mode="none", success=outcome(t, i),
+                    steps=100, planner="scene").to_json() for t in range(10) for i in range(5)]
+    (run / "episodes.jsonl").write_text("\n".join(lines) + "\n")
+    return run
+
+
+def test_the_noise_floor_is_a_none_replay_under_another_seed_beside_every_mode(tmp_path):
+    from bridgelang.analysis.pairs import null_floor, split_null
+    from bridgelang.analysis.summary import asymmetry_lines
+    from bridgelang.runner.store import read_records
+
+    six = _six_mode_run(tmp_path)  # none fails tasks 3 and 4 at seed 7
+    replay = _replay_run(tmp_path, lambda t, i: t not in (3, 4) and (t, i) != (0, 0) or (t, i) == (3, 1))
+    records = read_records(six / "episodes.jsonl") + read_records(replay / "episodes.jsonl")
+    arms, extra = split_null(records)
+    assert {r.seed for r in arms} == {7} and len(extra) == 50 and all(r.mode == "none" for r in extra)
+    (row,) = null_floor(arms, extra)
+    assert (row.paired.n, row.paired.breaks, row.paired.fixes, row.flips) == (50, 1, 1, 2)
+    assert (row.reference_seeds, row.other_seeds) == ((7,), (8,)) and row.text() == "2/50 (4.0%)"
+
+    md = write_report([six, replay], out_dir=tmp_path / "both", baselines_dir=ROOT / "baselines")[0].read_text()
+    assert "N. Noise floor" in md and "seed 7 vs 8" in md
+    assert "80.0% [67.0, 88.8] n=50" in md  # T1's none is the arm's 50 episodes: the replay is not pooled into it
+    section = md[md.index("### A. Asymmetry"):md.index("### N. Noise floor")]
+    asym = [line for line in section.splitlines() if "| libero_goal " in line]
+    assert len(asym) == 5 and all(line.rstrip(" |").endswith("2/50 (4.0%)") for line in asym)  # beside every mode
+    assert "+5.2" in md  # the paper's net change cleaned - none on libero_goal, beside our counts
+    short = "\n".join(asymmetry_lines(records))
+    assert "null flips" in short and "2/50 (4.0%)" in short
+
+    alone = write_report([six], out_dir=tmp_path / "alone", baselines_dir=ROOT / "baselines")[0].read_text()
+    assert "N. Noise floor" not in alone and "Null flips not measured" in alone and "--seeds 8" in alone
+
+
+def test_a_none_only_run_under_two_seeds_reports_its_flips():
+    from bridgelang.analysis.pairs import null_by_suite
+    from bridgelang.analysis.summary import asymmetry_lines
+
+    records = [record(task_id=t, seed=s, success=(t, s) != (1, 9)) for t in range(4) for s in (7, 9)]
+    floor = null_by_suite(records)
+    assert floor["libero_goal"].text() == "1/4 (25.0%)" and floor["libero_goal"].paired.breaks == 1
+    assert asymmetry_lines(records) == ["null flips, none against none under another seed: libero_goal 1/4 (25.0%)"]
+    assert null_by_suite([record(task_id=t) for t in range(4)]) == {}  # one seed: nothing to compare

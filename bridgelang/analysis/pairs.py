@@ -129,3 +129,70 @@ def compare_runs(reference: list, other: list) -> list[RunPairRow]:
         same = sum(ref[k].trajectory_hash is not None and ref[k].trajectory_hash == oth[k].trajectory_hash for k in keys)
         rows.append(RunPairRow(suite, paired, same))
     return rows
+
+
+@dataclass(frozen=True)
+class NullRow:
+    """The noise floor of the asymmetry check for one suite (or all): ``none`` against ``none``
+    replayed under other seeds on the same (suite, task, init state). No text changed, so every
+    discordant pair here is what a seed change alone flips."""
+
+    suite: str
+    reference_seeds: tuple[int, ...]
+    other_seeds: tuple[int, ...]
+    paired: Paired
+
+    @property
+    def flips(self) -> int:
+        return self.paired.fixes + self.paired.breaks
+
+    @property
+    def flip_rate(self) -> Rate:
+        return Rate(self.flips, self.paired.n)
+
+    def text(self) -> str:
+        return f"{self.flips}/{self.paired.n} ({100 * self.flip_rate.value:.1f}%)"
+
+
+def split_null(records: list) -> tuple[list, list]:
+    """(the arms' records, the extra ``none`` records that measure the noise floor).
+
+    The arms are the seeds any other mode was played under; ``none`` records under other seeds
+    are the null replay. A run of ``none`` alone under several seeds keeps its first seed as the
+    arm and the rest as the replay. Without a second seed there is no replay."""
+    arm_seeds = {r.seed for r in records if r.mode != "none"}
+    if not arm_seeds:
+        seeds = sorted({r.seed for r in records})
+        arm_seeds = set(seeds[:1])
+    arms = [r for r in records if r.seed in arm_seeds]
+    replay = [r for r in records if r.seed not in arm_seeds and r.mode == "none"]
+    return arms, replay
+
+
+def null_floor(arms: list, replay: list) -> list[NullRow]:
+    """Per suite and over all: each replayed ``none`` case against the arm's ``none`` on the same
+    (suite, task, init state), under the arm's lowest seed."""
+    reference: dict[tuple, tuple[int, bool]] = {}
+    for r in sorted((r for r in arms if r.mode == "none"), key=lambda r: r.seed, reverse=True):
+        reference[(r.suite, r.task_id, r.init_state)] = (r.seed, r.succeeded)
+    ref, other, ref_seeds, other_seeds = {}, {}, set(), set()
+    for r in replay:
+        key = (r.suite, r.task_id, r.init_state)
+        if key in reference:
+            seed, ok = reference[key]
+            ref[(*key, r.seed)], other[(*key, r.seed)] = ok, r.succeeded
+            ref_seeds.add(seed)
+            other_seeds.add(r.seed)
+    if not ref:
+        return []
+    suites = suite_order({k[0] for k in ref})
+    rows = [NullRow(s, tuple(sorted(ref_seeds)), tuple(sorted(other_seeds)), pair(_only(ref, s), _only(other, s)))
+            for s in suites]
+    if len(suites) > 1:
+        rows.append(NullRow(ALL, tuple(sorted(ref_seeds)), tuple(sorted(other_seeds)), pair(ref, other)))
+    return rows
+
+
+def null_by_suite(records: list) -> dict[str, NullRow]:
+    arms, replay = split_null(records)
+    return {row.suite: row for row in null_floor(arms, replay)}

@@ -21,7 +21,7 @@ from tabulate import tabulate
 
 from bridgelang.analysis import baselines as bl
 from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS, FAILURE_MODES, failure_counts
-from bridgelang.analysis.pairs import ALL, asymmetry, ratio_text, success_rate
+from bridgelang.analysis.pairs import ALL, asymmetry, null_floor, ratio_text, split_null, success_rate
 from bridgelang.analysis.summary import modes_of, suites_of
 from bridgelang.runner.store import read_run
 
@@ -89,17 +89,64 @@ def paper_table(key: str, records: list, published: dict, planners: list[str] | 
     return Table(key, title, headers, rows, note)
 
 
-def asymmetry_table(records: list) -> Table | None:
+NOT_MEASURED = "not measured"
+NULL_HOW = ("play `none` again under another seed (`--modes none --seeds 8`, same init states) and report both runs "
+            "together")
+
+
+def published_asymmetry(published: dict) -> str:
+    """What the paper says about breaks: no pair counts, only the claim and T1's net change."""
+    none = bl.published_row(published, "T1", "mode", "none")
+    cleaned = bl.published_row(published, "T1", "mode", "cleaned")
+    if not (none and cleaned):
+        return ""
+    net = ", ".join(f"{s} {c - n:+.1f}" for s, n, c in zip(published["suites"], none["rates"], cleaned["rates"]))
+    return (f" Published ({published['source']}): no fix or break counts are given; the paper states that a cleaned "
+            f"plan frequently converts failures into successes and that it 'rarely' observes the opposite (its Fig. 4). "
+            f"Its net change, cleaned minus none (T1, points of success rate): {net}.")
+
+
+def asymmetry_table(records: list, null: dict | None = None, published: dict | None = None) -> Table | None:
+    """Each mode against ``none``, with the noise floor beside it: the pairs a seed change
+    alone flips (``null``, per suite) against the pairs the text flipped (fixes + breaks)."""
+    null = null or {}
     rows = []
     for a in asymmetry(records):
         p = a.paired
+        floor = null.get(a.suite)
         rows.append([a.mode, a.suite, p.n, str(p.reference_rate), str(p.other_rate), p.fixes, p.breaks,
-                     ratio_text(p.break_fix_ratio), f"{p.p_value:.3g}"])
+                     ratio_text(p.break_fix_ratio), f"{p.p_value:.3g}",
+                     f"{p.fixes + p.breaks}/{p.n} ({100 * (p.fixes + p.breaks) / p.n:.1f}%)",
+                     floor.text() if floor else NOT_MEASURED])
     if not rows:
         return None
+    if null:
+        any_row = next(iter(null.values()))
+        seeds = f"seed {_seeds(any_row.reference_seeds)} vs {_seeds(any_row.other_seeds)}"
+        note = (f"Null flips: `none` against `none` replayed under another seed ({seeds}) on the same (task, init "
+                "state): no text changed, so these pairs flipped by the seed alone (LIBERO re-samples the fixtures' "
+                "placement, ~1 cm, from the seed). A mode's fixes + breaks are the text's effect only above that floor.")
+    else:
+        note = f"Null flips not measured: {NULL_HOW}."
+    note += published_asymmetry(published) if published else ""
     return Table("A", "Asymmetry: each mode against none on identical (task, init state, seed) cases",
                  ["mode", "suite", "pairs", "none", "mode", "fixes (fail->success)", "breaks (success->fail)",
-                  "break/fix", "exact McNemar p (two-sided)"], rows)
+                  "break/fix", "exact McNemar p (two-sided)", "discordant (fixes + breaks)",
+                  "null flips (none vs none, another seed)"], rows, note)
+
+
+def null_table(rows: list) -> Table:
+    body = [[r.suite, _seeds(r.reference_seeds), _seeds(r.other_seeds), r.paired.n, str(r.paired.reference_rate),
+             str(r.paired.other_rate), r.paired.fixes, r.paired.breaks, str(r.flip_rate)] for r in rows]
+    return Table("N", "Noise floor: none against none under another seed, same (task, init state)",
+                 ["suite", "seed", "replayed under seed", "pairs", "none", "none (replay)", "fail->success",
+                  "success->fail", "flipped [95% Wilson]"], body,
+                 note="Published measurements on other harnesses show 21-29% of paired episodes flipping under a "
+                      "seed change; a break or fix count is read against this floor.")
+
+
+def _seeds(seeds: tuple) -> str:
+    return ",".join(map(str, seeds))
 
 
 def failure_table(records: list) -> Table:
@@ -134,11 +181,16 @@ def gate_lines(run_dir: Path) -> list[str] | None:
 
 
 def build_tables(records: list, published: dict) -> list[Table]:
+    """The paper's tables and the asymmetry check on the arms' seeds; a ``none`` replay under
+    another seed is kept out of them and measures the noise floor."""
+    records, replay = split_null(records)
+    floor = null_floor(records, replay)
     planners = sorted({r.planner for r in records})
     tables = [paper_table(k, records, published) for k in ("T1", "T2", "T3")]
     if len(planners) > 1:
         tables.append(paper_table("T4", records, published, planners))
-    tables += [asymmetry_table(records), failure_table(records), per_task_table(records)]
+    tables += [asymmetry_table(records, {row.suite: row for row in floor}, published), null_table(floor) if floor else None,
+               failure_table(records), per_task_table(records)]
     return [t for t in tables if t is not None]
 
 

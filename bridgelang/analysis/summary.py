@@ -101,17 +101,25 @@ def planner_line(records: list) -> str | None:
 
 
 def asymmetry_lines(records: list) -> list[str]:
-    """The asymmetry check's short form: per mode and suite, fixes, breaks, ratio and McNemar p."""
-    from bridgelang.analysis.pairs import asymmetry, ratio_text
+    """The asymmetry check's short form: per mode and suite, fixes, breaks, ratio and McNemar p,
+    and the null flips a ``none`` replay under another seed showed (when one was played)."""
+    from bridgelang.analysis.pairs import asymmetry, null_floor, ratio_text, split_null
 
+    arms, replay = split_null(records)
+    null = {row.suite: row for row in null_floor(arms, replay)}
     rows = [[a.mode, a.suite, a.paired.n, f"{100 * a.paired.reference_rate.value:.1f}%",
              f"{100 * a.paired.other_rate.value:.1f}%", a.paired.fixes, a.paired.breaks,
-             ratio_text(a.paired.break_fix_ratio), f"{a.paired.p_value:.3g}"] for a in asymmetry(records)]
-    if not rows:
-        return []
-    return ["asymmetry against none on identical (task, init state, seed) cases:",
-            tabulate(rows, headers=["mode", "suite", "pairs", "none", "mode", "fixes", "breaks", "break/fix",
-                                    "McNemar p (exact, two-sided)"])]
+             ratio_text(a.paired.break_fix_ratio), f"{a.paired.p_value:.3g}",
+             null[a.suite].text() if a.suite in null else "not measured"] for a in asymmetry(arms)]
+    lines = []
+    if rows:
+        lines = ["asymmetry against none on identical (task, init state, seed) cases:",
+                 tabulate(rows, headers=["mode", "suite", "pairs", "none", "mode", "fixes", "breaks", "break/fix",
+                                         "McNemar p (exact, two-sided)", "null flips (none, another seed)"])]
+    if null and not rows:
+        lines.append("null flips, none against none under another seed: " +
+                     "; ".join(f"{row.suite} {row.text()}" for row in null.values()))
+    return lines
 
 
 def short_form(records: list) -> list[str]:
