@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
+
 from hypothesis import strategies as st
 
+from bridgelang.text.clean import normal_form
 from bridgelang.text.plan import ACTIONS, Plan, PlanObject, Relation, Subgoal, render
 
 word = st.from_regex(r"[a-z][a-z0-9_]{0,8}", fullmatch=True)
@@ -63,3 +66,77 @@ loops = st.builds(lambda item, n: "<objects> " + (item + " ") * n, st.sampled_fr
 huge = st.builds(lambda t, n: t * n, st.text(min_size=1, max_size=20), st.integers(1000, 3000))
 adversarial = st.one_of(mutated_plans(), st.text(), st.text(alphabet=st.characters(), min_size=0, max_size=300),
                         loops, huge, plans.map(render))
+
+
+# -- planner outputs as models write them (each with the clauses cleaning must recover) ----------
+# Words that the step splitter reads as structure (sequence words, subjects, "and") are left out
+# of generated arguments: a real plan's object names are not "then" or "first".
+RESERVED = {"and", "then", "first", "firstly", "second", "next", "finally", "lastly", "last", "now", "after",
+            "afterwards", "step", "i", "it", "we", "you", "robot", "will", "should", "please", "to", "begin",
+            "start", "subsequently", "the", "a", "an", "on", "in", "of", "at", "into", "onto", "from", "with",
+            "by", "near", "top", "front", "inside", "over", "under", "null", "yes", "no", "true", "false", "off"}
+safe_word = word.filter(lambda w: w not in RESERVED and not w.startswith("step"))
+safe_subgoals = st.lists(st.builds(lambda verb, args: " ".join([verb, *args]), st.sampled_from(ACTIONS),
+                                   st.lists(safe_word, min_size=1, max_size=4)),
+                         min_size=1, max_size=5, unique_by=lambda s: s.split()[0] + s.split()[-1])
+cjk_word = st.text(alphabet=st.characters(min_codepoint=0x4E00, max_codepoint=0x9FFF), min_size=1, max_size=5)
+
+
+def _tagged(objects: str, subgoals: str) -> str:
+    return f"<objects> {objects} </objects> <relations> </relations> <subgoals> {subgoals} </subgoals>"
+
+
+def _numbered(steps, mark="{}:", sep=" "):
+    return sep.join(mark.format(i) + s for i, s in enumerate(steps, 1))
+
+
+def _wrap_last(step: str) -> str:
+    *head, last = step.split()
+    return " ".join([*head, f"<objects>{last}</objects>"])
+
+
+def _objects_of(steps, count=1) -> str:
+    return " ".join(dict.fromkeys(f"{s.split()[-1]}:none:{count}" for s in steps))
+
+
+WILD_FAMILIES = {
+    "cjk_colon": lambda s: _tagged("", _numbered(s, "{}\uff1a", "\uff1b")),
+    "cjk_enumeration": lambda s: _tagged("", "\u3001".join(s)),
+    "cjk_numbers": lambda s: _tagged("", _numbered(s, "{}\u3001", " ")),
+    "stray_tag": lambda s: _tagged("", _numbered([_wrap_last(s[0])] + s[1:])),
+    "nested_subgoals": lambda s: _tagged("", f"1:{s[0]} <subgoals> " + " ".join(f"{i}:{x}" for i, x in enumerate(s[1:], 2))),
+    "step_wrapped": lambda s: _tagged("", " ".join(f"<step>{x}</step>" for x in s)),
+    "prose": lambda s: "<subgoals> " + " ".join(
+        f"{['First', 'Then', 'Next', 'After that', 'Finally'][i]}, {x}." for i, x in enumerate(s)) + " </subgoals>",
+    "numbered_list": lambda s: "Here is the plan:\n" + _numbered(s, "{}. ", "\n") + "\nHope this helps!",
+    "bulleted_list": lambda s: "\n".join(f"- {x}" for x in s),
+    "markdown": lambda s: "### Objects\n- things\n\n### Subgoals\n" + _numbered(s, "{}. ", "\n"),
+    "json": lambda s: json.dumps({"objects": [], "relations": [], "subgoals": s}),
+    "yaml": lambda s: "objects: []\nrelations: []\nsubgoals:\n" + "".join(f"  - {x}\n" for x in s),
+    "fenced": lambda s: "```xml\n" + _tagged("", _numbered(s)) + "\n```",
+    "long_preamble": lambda s: "I look at the scene and think about it carefully. " * 500 + _tagged("", _numbered(s)),
+    "long_objects": lambda s: _tagged(" ".join(f"thing_{i}:none:1" for i in range(60)), _numbered(s)),
+}
+
+
+@st.composite
+def wild_outputs(draw):
+    """(family, text, expected clauses) for a plan written in one of WILD_FAMILIES' forms."""
+    family = draw(st.sampled_from(sorted(WILD_FAMILIES)))
+    steps = draw(safe_subgoals)
+    return family, WILD_FAMILIES[family](steps), steps
+
+
+@st.composite
+def non_latin_outputs(draw):
+    steps = draw(st.lists(st.builds(" ".join, st.lists(cjk_word, min_size=1, max_size=3)), min_size=1, max_size=4,
+                          unique=True))
+    return _tagged("", _numbered(steps, "{}\uff1a", "\uff1b")), steps
+
+
+@st.composite
+def justified_repeats(draw):
+    """Steps repeated once per object the plan counts (``moka_pot:silver:2``): all of them stay."""
+    steps = draw(safe_subgoals.filter(lambda s: len({normal_form(x) for x in s}) == len(s) >= 2))
+    times = draw(st.integers(2, 3))
+    return _tagged(_objects_of(steps, times), _numbered(steps * times)), steps * times

@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 from bridgelang.text.clean import clean_plan, clean_text
 from bridgelang.text.fuse import _END, MODES, fuse
 from bridgelang.text.lenient import parse_lenient
-from bridgelang.text.plan import PlanError, parse_strict, render
-from tests.strategies import adversarial, plans, tasks
+from bridgelang.text.plan import Plan, PlanError, Subgoal, parse_strict, render
+from tests.strategies import adversarial, justified_repeats, non_latin_outputs, plans, tasks, wild_outputs
 
 LEADING_NUMBER = re.compile(r"^\s*(step\s*)?\d+\s*[:.)]?(\s|$)", re.I)
 
@@ -73,3 +73,25 @@ def test_the_papers_example_fuses_exactly():
         "grasp black_bowl; place black_bowl on plate.")
     with pytest.raises(PlanError, match="BAD_ITEM"):
         parse_strict(text)  # the paper's line breaks inside items fail the dataset's strict QC
+
+
+@given(wild_outputs())
+def test_a_plan_in_any_form_models_write_gives_its_canonical_clauses(case):
+    family, text, steps = case
+    result = parse_lenient(text)
+    assert result.degenerate is None, (family, result.findings)
+    canonical = clean_plan(Plan(subgoals=tuple(Subgoal(s) for s in steps)))
+    assert clean_plan(result.plan) == canonical, family
+
+
+@given(non_latin_outputs())
+def test_non_latin_subgoals_are_kept_as_text(case):
+    text, steps = case
+    result = parse_lenient(text)
+    assert result.degenerate is None and clean_plan(result.plan).split("; ") == steps
+
+
+@given(justified_repeats())
+def test_repeats_the_objects_justify_are_kept(case):
+    text, steps = case
+    assert clean_plan(parse_lenient(text).plan).split("; ") == steps

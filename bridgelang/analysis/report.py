@@ -4,7 +4,7 @@ Tables follow the paper's layouts: T1 overall by suite (none vs cleaned), T2 sem
 (cleaned, random, common_action), T3 composition (cleaned, full, raw), T4 planner variants
 (when several planners ran). Each of our cells is rate, 95% Wilson interval and n; the paper's
 numbers sit in their own column group, labelled published, and are never mixed with ours.
-Then the asymmetry check, failure modes, per-task rates, the gate's verdict if one ran, and the
+Then the asymmetry check, its noise floor, plan executability against fixes and breaks, failure modes, per-task rates, the gate's verdict if one ran, and the
 run's versions and config.
 """
 
@@ -20,6 +20,7 @@ from pathlib import Path
 from tabulate import tabulate
 
 from bridgelang.analysis import baselines as bl
+from bridgelang.analysis.executability import executability_rows
 from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS, FAILURE_MODES, failure_counts
 from bridgelang.analysis.pairs import ALL, asymmetry, null_floor, ratio_text, split_null, success_rate
 from bridgelang.analysis.summary import modes_of, suites_of
@@ -145,6 +146,25 @@ def null_table(rows: list) -> Table:
                       "seed change; a break or fix count is read against this floor.")
 
 
+def executability_table(records: list) -> Table | None:
+    rows = []
+    for row in executability_rows(records):
+        p = row.paired
+        if not p.n:
+            continue
+        mean = "n/a" if row.mean is None else f"{row.mean:.3f}"
+        rows.append([row.mode, mean, row.bin, p.n, str(p.reference_rate), str(p.other_rate), p.fixes, p.breaks,
+                     ratio_text(p.break_fix_ratio), "; ".join(row.reasons)])
+    if not rows:
+        return None
+    return Table("X", "Plan executability: fixes and breaks by whether the plan grounds in the scene (all suites)",
+                 ["mode", "mean plan_executable", "plans", "pairs", "none", "mode", "fixes", "breaks", "break/fix",
+                  "commonest reasons a clause does not ground"], rows,
+                 note="plan_executable: the share of a plan's cleaned clauses the shared instruction grammar grounds in "
+                      "the episode's first frame (a known action, objects present, a place that exists). Computed on "
+                      "the harness side for every planner; the planner never sees the scene through it.")
+
+
 def _seeds(seeds: tuple) -> str:
     return ",".join(map(str, seeds))
 
@@ -190,7 +210,7 @@ def build_tables(records: list, published: dict) -> list[Table]:
     if len(planners) > 1:
         tables.append(paper_table("T4", records, published, planners))
     tables += [asymmetry_table(records, {row.suite: row for row in floor}, published), null_table(floor) if floor else None,
-               failure_table(records), per_task_table(records)]
+               executability_table(records), failure_table(records), per_task_table(records)]
     return [t for t in tables if t is not None]
 
 

@@ -85,6 +85,8 @@ class EpisodeRecord:
     plan_cached: bool | None = None
     plan_error: str | None = None
     plan_fallback: bool = False  # the plan was unusable: the policy got the task alone
+    plan_executable: float | None = None  # cleaned clauses the grammar grounds in the first frame (runner.executable)
+    plan_unexecutable: list = field(default_factory=list)  # why each other clause does not ground
     # features of the trajectory's tail for the failure-mode labels (analysis.failure_modes)
     trajectory: dict | None = None
     plan_s: float = 0.0

@@ -6,6 +6,7 @@ the plan's status and findings, the policy gets the task alone, and ``plan_fallb
 
 from __future__ import annotations
 
+from bridgelang.runner.executable import plan_executability
 from bridgelang.text.clean import clean_plan
 from bridgelang.text.fuse import fuse
 
@@ -36,4 +37,18 @@ class Instructor:
             record.plan_fallback = True
             return
         record.plan_cleaned = clean_plan(result.plan)
+        record.plan_executable, record.plan_unexecutable = executability(record.plan_cleaned, env)
         record.instruction = fuse(record.task, self.mode, result.plan, init_state=record.init_state, seed=record.seed)
+
+
+def executability(cleaned: str, env) -> tuple[float | None, list[str]]:
+    """``plan_executable`` and its reasons; a diagnostic, so a scene it cannot read is recorded
+    as the reason, never an episode error."""
+    scene = getattr(env, "scene", None)
+    if scene is None:
+        return None, ["not computed: the env has no privileged scene"]
+    try:
+        grounding = plan_executability(cleaned, scene)
+    except Exception as exc:  # noqa: BLE001 - say why, and let the episode go on
+        return None, [f"not computed: {type(exc).__name__}: {exc}"]
+    return grounding.fraction, list(grounding.reasons)

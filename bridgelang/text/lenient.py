@@ -2,13 +2,18 @@
 
 Every deviation from the canonical text is reported as a ``Finding`` with a stable code:
 
-    TOO_LONG UNICODE_NORMALISED CODE_FENCE TAG_CASE PROSE_OUTSIDE MISSING_SECTION
-    DUPLICATE_SECTION NESTED_TAG TAG_ORDER MISSING_CLOSE WHITESPACE ITEM_CASE BAD_ITEM
-    NUMBERING_STYLE ONE_PER_LINE RENUMBERED SUBGOAL_NORMALISED EMPTY_SUBGOAL UNKNOWN_VERB
+    TOO_LONG THINK_REMOVED UNICODE_NORMALISED CODE_FENCE UNTAGGED TAG_CASE PROSE_OUTSIDE
+    MISSING_SECTION DUPLICATE_SECTION NESTED_TAG STRAY_TAG TAG_ORDER MISSING_CLOSE WHITESPACE
+    ITEM_CASE BAD_ITEM NUMBERING_STYLE ONE_PER_LINE PROSE_STEPS STEP_TIDIED RENUMBERED
+    SUBGOAL_NORMALISED EMPTY_SUBGOAL UNKNOWN_VERB LOOP_RECOVERED
 
 Degenerate output is classified, not passed on as a plan: ``repetition`` (a token loop such as
-the paper's ``bean : black : 1`` repeated until max tokens), ``truncation`` (the text stops
-before its subgoals), ``empty_subgoals`` and ``no_plan`` (no tags at all).
+the paper's ``bean : black : 1`` repeated until max tokens, or the same steps over and over),
+``truncation`` (the text stops before its subgoals, or inside them, mid-step),
+``empty_subgoals`` and ``no_plan`` (no tags, and no list, JSON or YAML plan either).
+
+A plan written without tags is read by ``bridgelang.text.untagged``; the subgoals section is split
+into steps by ``bridgelang.text.steps`` (numbering styles, CJK separators, prose).
 """
 
 from __future__ import annotations
@@ -27,9 +32,11 @@ from bridgelang.text.plan import (
     PlanObject,
     Relation,
     Subgoal,
-    split_numbered,
+    plain_words,
     subgoal_verb,
 )
+from bridgelang.text.steps import looks_cut_off, split_steps
+from bridgelang.text.untagged import read_untagged
 
 # A loop: an n-gram repeated REPEAT_MIN times in a row that runs to the end of the text (the
 # model was cut off while repeating), or LONG_LOOP times anywhere. A finished plan may repeat a
@@ -41,6 +48,11 @@ MAX_NGRAM = 8
 _TAG = re.compile(r"<\s*(/?)\s*(objects|relations|subgoals)\s*>", re.I)
 _CLOSE_SUBGOALS = re.compile(r"(?i)</\s*subgoals\s*>")
 _FENCE = re.compile(r"```[a-zA-Z]*\n?")
+_THINK = re.compile(r"(?is)<think>.*?</think>")
+_CIRCLED = re.compile("[\u2460-\u2473]")  # ① .. ⑳: NFKC would make them bare digits
+_ANY_TAG = re.compile(r"</?\s*[a-zA-Z][\w-]*\s*>")
+# tags a model wraps steps in become step breaks; others (<b>, <object>) just vanish
+_STEP_TAG = re.compile(r"(?i)</?\s*(?:subgoals?|steps?|items?|li|objects|relations)\s*>")
 
 
 def parse_lenient(text) -> ParseResult:
@@ -57,35 +69,78 @@ def _parse(text, findings: list[Finding]) -> ParseResult:
         return ParseResult(None, (Finding("NOT_TEXT", f"expected a string, got {type(text).__name__}"),), "no_plan")
     text = _normalise(text, findings)
     loop = find_repetition(text)
-    if loop is not None:
+    if loop is not None and not _recovered(text, loop[0]):
         findings.append(Finding("REPETITION", f"{loop[1]!r} repeated {loop[2]} times", loop[0]))
         return ParseResult(None, tuple(findings), "repetition")
-    bodies = _sections(text, findings)
-    if not any(bodies.values()) and not _TAG.search(text):
-        findings.append(Finding("NO_TAGS", "no <objects>, <relations> or <subgoals> tag"))
-        return ParseResult(None, tuple(findings), "no_plan")
+    if loop is not None:
+        findings.append(Finding("LOOP_RECOVERED", f"{loop[1]!r} repeated {loop[2]} times, then a complete "
+                                "<subgoals> section", loop[0]))
+    if not _TAG.search(text):
+        return _untagged(text, findings)
+    bodies, closed = _sections(text, findings)
     if bodies["subgoals"] is None:
-        closed = text.rstrip().endswith(">")
-        return ParseResult(None, tuple(findings), "empty_subgoals" if closed else "truncation")
+        ends_closed = text.rstrip().endswith(">")
+        return ParseResult(None, tuple(findings), "empty_subgoals" if ends_closed else "truncation")
     objects = tuple(_items(bodies["objects"] or "", "objects", OBJECT_RE, PlanObject, findings))
     relations = tuple(_items(bodies["relations"] or "", "relations", RELATION_RE, Relation, findings))
-    subgoals = tuple(_subgoals(bodies["subgoals"], findings))
+    return _with_subgoals(bodies["subgoals"], objects, relations, "subgoals" in closed, findings)
+
+
+def _untagged(text: str, findings: list[Finding]) -> ParseResult:
+    found = read_untagged(text)
+    if found is None:
+        findings.append(Finding("NO_TAGS", "no <objects>, <relations> or <subgoals> tag, and no list, JSON or YAML plan"))
+        return ParseResult(None, tuple(findings), "no_plan")
+    findings.append(Finding("UNTAGGED", f"no tags: the subgoals were read from a {found.kind} answer"))
+    return _with_subgoals(found.subgoals, found.objects, (), True, findings)
+
+
+def _with_subgoals(body: str, objects, relations, closed: bool, findings: list[Finding]) -> ParseResult:
+    steps = split_steps(_ANY_TAG.sub(" ", _STEP_TAG.sub("\n", body)))
+    subgoals = tuple(_subgoals(steps, findings))
+    if _step_loop([normal_words(p) for p in steps.pieces], closed):
+        findings.append(Finding("REPETITION", "the same steps repeated over and over"))
+        return ParseResult(None, tuple(findings), "repetition")
+    if not closed and (not steps.pieces or looks_cut_off(steps.pieces[-1])):
+        findings.append(Finding("TRUNCATED", "the subgoals section stops mid-step"))
+        return ParseResult(None, tuple(findings), "truncation")
     if not subgoals:
         return ParseResult(None, tuple(findings), "empty_subgoals")
     return ParseResult(Plan(objects, relations, subgoals), tuple(findings), None)
 
 
 def _normalise(text: str, findings: list[Finding]) -> str:
+    if _THINK.search(text):
+        findings.append(Finding("THINK_REMOVED", "a <think> ... </think> block was removed", _THINK.search(text).start()))
+        text = _THINK.sub(" ", text)
     if len(text) > MAX_TEXT:
-        findings.append(Finding("TOO_LONG", f"{len(text)} characters, parsed the first {MAX_TEXT}"))
-        text = text[:MAX_TEXT]
+        text = _window(text, findings)
+    text = _CIRCLED.sub(lambda m: f" {ord(m.group()) - 0x245F}:", text)
     normal = unicodedata.normalize("NFKC", text)
     if normal != text:
         findings.append(Finding("UNICODE_NORMALISED", "full-width or compatibility characters were normalised"))
     if _FENCE.search(normal):
         findings.append(Finding("CODE_FENCE", "markdown code fences removed", _FENCE.search(normal).start()))
-        normal = _FENCE.sub(" ", normal)
+        normal = _FENCE.sub("\n", normal)
     return normal
+
+
+def _window(text: str, findings: list[Finding]) -> str:
+    """The first MAX_TEXT characters, or, when the subgoals open beyond them (a long preamble),
+    MAX_TEXT characters that end with the subgoals section."""
+    opening = re.search(r"(?i)<\s*subgoals\s*>", text)
+    if opening is None or opening.start() < MAX_TEXT // 2:
+        findings.append(Finding("TOO_LONG", f"{len(text)} characters, parsed the first {MAX_TEXT}"))
+        return text[:MAX_TEXT]
+    start = max(0, opening.start() - MAX_TEXT // 2)
+    findings.append(Finding("TOO_LONG", f"{len(text)} characters, parsed {MAX_TEXT} from character {start}"))
+    return text[start:start + MAX_TEXT]
+
+
+def _recovered(text: str, position: int) -> bool:
+    """A loop that a complete subgoals section follows: the model went on and finished its plan."""
+    return re.search(r"(?is)<\s*subgoals\s*>.*?</\s*subgoals\s*>", text[position:]) is not None and \
+        find_repetition(text[position:].split("<subgoals>", 1)[-1]) is None
 
 
 def find_repetition(text: str):
@@ -108,12 +163,13 @@ def find_repetition(text: str):
     return None
 
 
-def _sections(text: str, findings: list[Finding]) -> dict[str, str | None]:
+def _sections(text: str, findings: list[Finding]) -> tuple[dict[str, str | None], set[str]]:
     tags = [(m.start(), m.end(), m.group(1) == "/", m.group(2).lower(), m.group()) for m in _TAG.finditer(text)]
     for start, _, closing, name, raw in tags:
         if raw != (f"</{name}>" if closing else f"<{name}>"):
             findings.append(Finding("TAG_CASE", f"tag {raw!r} read as <{'/' if closing else ''}{name}>", start))
     bodies: dict[str, str | None] = {}
+    closed: set[str] = set()
     spans = []
     opens_order = []
     for name in SECTIONS:
@@ -122,27 +178,49 @@ def _sections(text: str, findings: list[Finding]) -> dict[str, str | None]:
             bodies[name] = None
             findings.append(Finding("MISSING_SECTION", f"no <{name}> section"))
             continue
-        if len(opens) > 1:
-            findings.append(Finding("DUPLICATE_SECTION", f"<{name}> opened {len(opens)} times; the first is used",
-                                    opens[1][0]))
         start = opens[0][1]
         opens_order.append((opens[0][0], name))
-        following = [t for t in tags if t[0] >= start]
-        end_tag = following[0] if following else None
-        if end_tag is None:
-            findings.append(Finding("MISSING_CLOSE", f"<{name}> is never closed", start))
-            end = len(text)
+        close = _closing_tag(tags, name, start)
+        if close is None:
+            following = [t for t in tags if t[0] >= start]
+            end_tag = following[0] if following else None
+            end = end_tag[0] if end_tag else len(text)
+            findings.append(Finding("MISSING_CLOSE", f"<{name}> is never closed" if end_tag is None
+                                    else f"<{name}> ends at {end_tag[4]!r}", end if end_tag else start))
+            span_end = end
         else:
-            if not (end_tag[2] and end_tag[3] == name):
-                code = "MISSING_CLOSE" if not end_tag[2] else "NESTED_TAG"
-                findings.append(Finding(code, f"<{name}> ends at {end_tag[4]!r}", end_tag[0]))
-            end = end_tag[0]
-        bodies[name] = text[start:end]
-        spans.append((opens[0][0], end_tag[1] if end_tag and end_tag[2] and end_tag[3] == name else end))
+            closed.add(name)
+            end, span_end = close[0], close[1]
+        later = [t for t in opens[1:] if t[0] >= span_end]
+        if later:
+            findings.append(Finding("DUPLICATE_SECTION", f"<{name}> opened again after it closed; the first is used",
+                                    later[0][0]))
+        body = text[start:end]
+        if _ANY_TAG.search(body):
+            findings.append(Finding("STRAY_TAG", f"tags inside <{name}> were dropped, their text kept",
+                                    start + _ANY_TAG.search(body).start()))
+        bodies[name] = body
+        spans.append((opens[0][0], span_end))
     if [n for _, n in sorted(opens_order)] != [n for _, n in opens_order]:
         findings.append(Finding("TAG_ORDER", "sections are not in the order objects, relations, subgoals"))
     _prose_outside(text, spans, tags, findings)
-    return bodies
+    return bodies, closed
+
+
+def _closing_tag(tags, name: str, start: int):
+    """The tag that closes a section opened just before ``start``: nested opens of the same name
+    need their own closes, and a close followed by another close (the model closed early and went
+    on) extends the section to the later one. None when it is never closed."""
+    same = [t for t in tags if t[3] == name and t[0] >= start]
+    depth, close = 1, None
+    for i, t in enumerate(same):
+        depth += -1 if t[2] else 1
+        if depth == 0 or (close is not None and t[2]):
+            close = t
+            rest = same[i + 1:]
+            if not rest or not rest[0][2]:
+                return close
+    return close or next((t for t in reversed(same) if t[2]), None)
 
 
 def _prose_outside(text, spans, tags, findings):
@@ -160,10 +238,13 @@ def _prose_outside(text, spans, tags, findings):
 
 
 def _items(body: str, section: str, pattern, kind, findings):
+    body = _ANY_TAG.sub(" ", body)
     tight = re.sub(r"\s*:\s*", ":", body.strip())
     if tight != " ".join(body.split()) and body.strip():
         findings.append(Finding("WHITESPACE", f"spaces around ':' in <{section}>"))
-    for item in tight.split():
+    for item in re.split(r"[\s,;、]+", tight):
+        if not item:
+            continue
         low = item.lower().strip(",;.")
         if low != item:
             findings.append(Finding("ITEM_CASE", f"{section} item {item!r} read as {low!r}"))
@@ -174,27 +255,19 @@ def _items(body: str, section: str, pattern, kind, findings):
             findings.append(Finding("BAD_ITEM", f"{section} item {item!r} dropped: it does not match its signature"))
 
 
-_STEP = re.compile(r"(?i)\bstep\s*(\d{1,6})\s*[:.)\-]?\s*")
-_LINE_NUM = re.compile(r"(?m)^\s*(\d{1,6})\s*[.)\-]\s+")
-_INLINE_NUM = re.compile(r"(?:(?<=\s)|^)(\d{1,6})[.)]\s+")
-
-
-def _subgoals(body: str, findings: list[Finding]):
-    text = body.strip()
-    restyled = _INLINE_NUM.sub(r"\1:", _LINE_NUM.sub(r"\1:", _STEP.sub(r"\1:", text)))
-    if restyled != text:
-        findings.append(Finding("NUMBERING_STYLE", "numbering written as 'Step 1:', '1.' or '1)' was read as '1:'"))
-    numbered = split_numbered(restyled)
-    if not numbered:
-        lines = [ln for ln in re.split(r"\n|;", restyled) if ln.strip()]
-        if lines:
-            findings.append(Finding("ONE_PER_LINE", "unnumbered subgoals were numbered in order"))
-        numbered = [(i, ln.strip(), 0) for i, ln in enumerate(lines, 1)]
-    if [n for n, _, _ in numbered] != list(range(1, len(numbered) + 1)):
+def _subgoals(steps, findings: list[Finding]):
+    if steps.restyled:
+        findings.append(Finding("NUMBERING_STYLE", "numbering written as 'Step 1:', '1.', '1)' or '1、' was read as '1:'"))
+    if not steps.numbered and steps.pieces:
+        findings.append(Finding("ONE_PER_LINE", "unnumbered subgoals were numbered in order"))
+    if steps.numbers and list(steps.numbers) != list(range(1, len(steps.numbers) + 1)):
         findings.append(Finding("RENUMBERED", "subgoal numbers were not 1, 2, 3, ...; renumbered in order"))
-    for number, raw, _ in numbered:
-        words = re.sub(r"[^a-z0-9_\- ]", " ", raw.lower()).split()
-        clean = " ".join(w.strip("-") for w in words if w.strip("-"))
+    if steps.prose:
+        findings.append(Finding("PROSE_STEPS", "sentences and sequence words were split into steps"))
+    if steps.tidied:
+        findings.append(Finding("STEP_TIDIED", "sequence words, 'the robot should' or remarks were removed from steps"))
+    for number, raw in enumerate(steps.pieces, 1):
+        clean = normal_words(raw)
         if not clean:
             findings.append(Finding("EMPTY_SUBGOAL", f"subgoal {number} is empty"))
             continue
@@ -203,3 +276,26 @@ def _subgoals(body: str, findings: list[Finding]):
         if subgoal_verb(clean) is None:
             findings.append(Finding("UNKNOWN_VERB", f"subgoal {number} {clean!r} starts with no known action"))
         yield Subgoal(clean)
+
+
+def normal_words(piece: str) -> str:
+    """A step as a subgoal's text: lower-case words, leftover numbering dropped."""
+    words = plain_words(piece).split()
+    while words and words[0].isdigit():
+        words = words[1:]
+    return " ".join(words)
+
+
+def _step_loop(forms: list[str], closed: bool) -> bool:
+    """The same block of steps repeated REPEAT_MIN times up to a cut-off end (allowing a partial
+    last step), or LONG_LOOP times in a closed section."""
+    need = LONG_LOOP if closed else REPEAT_MIN
+    for tail in (forms, forms[:-1]) if not closed else (forms,):
+        for k in range(1, 5):
+            block, times = tail[-k:], 0
+            while len(block) == k and (times + 1) * k <= len(tail) and \
+                    tail[len(tail) - (times + 1) * k: len(tail) - times * k] == block:
+                times += 1
+            if times >= need:
+                return True
+    return False

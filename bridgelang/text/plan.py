@@ -13,6 +13,7 @@ never raises. ``PlanError`` is the only exception bad text ever produces.
 from __future__ import annotations
 
 import re
+import unicodedata
 from dataclasses import dataclass, field
 
 SECTIONS = ("objects", "relations", "subgoals")
@@ -20,6 +21,7 @@ ACTIONS = (
     "grasp", "pick", "pick up", "place", "put", "move", "open", "close", "turn on", "turn off", "push",
     "pull", "lift", "lower", "take", "release", "drop", "insert", "stack", "rotate", "turn", "slide",
     "pour", "wipe", "flip", "fold", "unfold", "press", "approach", "reach", "hold", "carry", "grab",
+    "switch on", "switch off", "set", "bring", "transfer", "position", "lay",
 )
 NAME = r"[a-z0-9_]+(?:-[a-z0-9_]+)*"
 COUNT = r"(?:\d+|many|some|several|few)"
@@ -96,6 +98,15 @@ class ParseResult:
     @property
     def codes(self) -> tuple[str, ...]:
         return tuple(f.code for f in self.findings)
+
+
+def plain_words(text: str) -> str:
+    """Lower-case words of any script, ``_`` and ``-`` kept, all other punctuation a space:
+    ``"Place the bowl on l'assiette."`` -> ``"place the bowl on l assiette"``. Marks (category M)
+    stay, so Devanagari or Arabic words are not cut apart."""
+    chars = (c if c in "_- " or unicodedata.category(c)[0] in "LMN" else " " for c in text.lower())
+    words = [w.strip("-") for w in "".join(chars).split()]
+    return " ".join(w for w in words if w and w.strip("_-"))
 
 
 def subgoal_verb(text: str) -> str | None:
