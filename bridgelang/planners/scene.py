@@ -53,7 +53,7 @@ class ScenePlanner:
 def plan_text(scene, task: str, neighbours: int = NEIGHBOURS) -> str:
     objects = " ".join(object_items(scene))
     relations = " ".join(relation_items(scene, neighbours))
-    subgoals = " ".join(f"{i}:{s}" for i, s in enumerate(subgoals_for(task), 1))
+    subgoals = " ".join(f"{i}:{s}" for i, s in enumerate(subgoals_for(task, scene), 1))
     return f"<objects> {objects} </objects> <relations> {relations} </relations> <subgoals> {subgoals} </subgoals>"
 
 
@@ -102,12 +102,14 @@ def relation_items(scene, neighbours: int = NEIGHBOURS) -> list[str]:
     return items
 
 
-def subgoals_for(task: str) -> list[str]:
-    """The instruction as numbered subgoal texts, "it" resolved to what it stands for."""
+def subgoals_for(task: str, scene=None) -> list[str]:
+    """The instruction as numbered subgoal texts, "it" resolved to what it stands for. With the
+    scene, "place soup and sauce in basket" becomes one placement per object there, and a place
+    named without its owner ("back compartment") gets it."""
     from bridgelang.text.grammar import compile_instruction  # pure text, no simulator
 
     out, last, target = [], None, None
-    for s in compile_instruction(task):
+    for s in _in_scene(compile_instruction(task), scene):
         obj = s.obj if s.obj not in (None, "it") else (last if s.verb in ("pick", "place", "push") else target)
         if obj is None:
             raise ValueError(f"'it' refers to nothing in {task!r}")
@@ -124,6 +126,26 @@ def subgoals_for(task: str) -> list[str]:
         if s.verb in ("pick", "place", "push"):
             last = obj
     return out
+
+
+def _in_scene(skills, scene):
+    if scene is None:
+        yield from skills
+        return
+    from bridgelang.policies.scripted.grounding import GroundingError, candidates, split_conjunction
+    from bridgelang.policies.scripted.targets import owned_region
+    from bridgelang.text.grammar import Skill, _noun
+
+    for s in skills:
+        target = s.target
+        if target and target != "it":
+            try:
+                candidates(scene, target)
+            except GroundingError:
+                target = _noun(owned_region(scene, target) or target)
+        parts = split_conjunction(scene, s.obj) if s.verb == "place" and s.obj and " and " in s.obj else [s.obj]
+        for obj in parts:
+            yield Skill(s.verb, obj=obj, relation=s.relation, target=target, qualifier=s.qualifier)
 
 
 def _name(phrase: str, spaces: bool = False) -> str:

@@ -25,6 +25,7 @@ EXTRA_NAMES = {
     "glazed_rim_porcelain_ramekin": ("ramekin",),
     "desk_caddy": ("caddy",),
     "cream_cheese": ("cream cheese box", "cream cheese"),
+    "microwave": ("microwave", "microwave door", "door"),
     "wooden_cabinet": ("cabinet", "drawer"),
     "white_cabinet": ("cabinet", "drawer"),
 }
@@ -84,6 +85,19 @@ def candidates(scene, phrase: str, *, include_fixtures: bool = True) -> list[str
     return sorted(n for n, s in scores.items() if s == best)
 
 
+def split_conjunction(scene, phrase: str) -> list[str]:
+    """``"alphabet soup and tomato sauce"`` -> both phrases, when each names something here;
+    ``"yellow and white mug"`` stays whole, since a name in the scene holds its ``and``."""
+    parts = [p.strip() for p in re.split(r"\s+and\s+", phrase) if p.strip()]
+    if len(parts) < 2:
+        return [phrase]
+    pool = {**scene.objects, **scene.fixtures}
+    text = f" {_words(phrase)} "
+    if any(" and " in n and f" {_words(n)} " in text for c in set(pool.values()) for n in names_for(c)):
+        return [phrase]
+    return parts if all(_names_body(scene, p) for p in parts) else [phrase]
+
+
 def ground_object(scene, phrase: str, qualifier=None) -> str:
     found = candidates(scene, phrase)
     if len(found) > 1 and re.search(r"\b(left|right)\b", phrase):
@@ -99,6 +113,8 @@ def ground_object(scene, phrase: str, qualifier=None) -> str:
 
 def select_by_qualifier(scene, names: list[str], qualifier: tuple[str, str]) -> str:
     relation, ref_phrase = qualifier
+    if relation == "from" and "drawer" in ref_phrase.split():  # "from the top drawer": the one in it
+        relation = "in"
     if relation == "between":
         refs = [reference_point(scene, p) for p in re.split(r"\s+and\s+", ref_phrase)]
         ref = np.mean(refs, axis=0)

@@ -17,7 +17,7 @@ from bridgelang.policies.scripted import articulated as art
 from bridgelang.policies.scripted import clearing, enclosed, push
 from bridgelang.policies.scripted import motion as m
 from bridgelang.policies.scripted import skills as sk
-from bridgelang.policies.scripted.grounding import GroundingError, candidates, ground_object
+from bridgelang.policies.scripted.grounding import GroundingError, candidates, ground_object, split_conjunction
 from bridgelang.policies.scripted.targets import resolve_place
 from bridgelang.text.grammar import LanguageError, Skill, compile_instruction, split_instruction
 
@@ -167,6 +167,9 @@ def _object(scene, phrase, qualifier, memory) -> str:
 def _objects(scene, skill: Skill, hand, memory) -> list[str]:
     if skill.obj and skill.obj.startswith("each "):
         return candidates(scene, skill.obj[5:])
+    parts = split_conjunction(scene, skill.obj or "")
+    if len(parts) > 1:  # "place alphabet soup and tomato sauce into basket": one after the other
+        return [ground_object(scene, p) for p in parts]
     if skill.obj in (None, "it") and hand.held:
         return [hand.held]
     return [_object(scene, skill.obj, skill.qualifier, memory)]
@@ -177,10 +180,11 @@ def _named_objects(scene, skills: list[Skill]) -> set[str]:
     names = set()
     for s in skills:
         if s.verb in ("pick", "place", "push") and s.obj and s.obj != "it":
-            try:
-                names.update(candidates(scene, s.obj.removeprefix("each ")))
-            except GroundingError:
-                pass
+            for part in split_conjunction(scene, s.obj.removeprefix("each ")):
+                try:
+                    names.update(candidates(scene, part))
+                except GroundingError:
+                    pass
     return names
 
 

@@ -11,6 +11,7 @@ from bridgelang.policies.scripted.grounding import (
     GroundingError,
     Place,
     ground_object,
+    region_site,
     singular,
 )
 
@@ -21,7 +22,30 @@ SIDE_DIRECTIONS = {"right_of": RIGHT, "left_of": -RIGHT, "front_of": np.array([1
 
 
 def resolve_place(scene, relation: str, phrase: str) -> Place:
-    name = ground_object(scene, phrase)
+    try:
+        name = ground_object(scene, phrase)
+    except GroundingError:
+        owned = owned_region(scene, phrase)
+        if owned is None:
+            raise
+        return resolve_place(scene, relation, owned)
+    return _resolve(scene, relation, phrase, name)
+
+
+def owned_region(scene, phrase: str) -> str | None:
+    """``"back compartment"`` with no owner named: ``"back compartment of the desk caddy"``, when
+    exactly one region in the scene fits the words and one body owns it."""
+    site = region_site(scene, phrase)
+    if site is None:
+        return None
+    owners = [n for n in {**scene.objects, **scene.fixtures} if site.startswith(n + "_") and scene.has_body(n)]
+    if len(owners) != 1:
+        return None
+    category = {**scene.objects, **scene.fixtures}[owners[0]]
+    return f"{phrase} of the {category.replace('_', ' ')}"
+
+
+def _resolve(scene, relation: str, phrase: str, name: str) -> Place:
     if relation in SIDE_DIRECTIONS:
         centre = scene.pos(name)
         xy = centre[:2] + SIDE_DIRECTIONS[relation][:2] * BESIDE_OFFSET
