@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -188,7 +189,9 @@ def _build_planner(args):
 
 
 def _plan(args) -> int:
-    """Plan every (task, init state) of a suite once into the cache; a rerun only fills gaps."""
+    """Plan every (task, init state) of a suite once into the cache; a rerun only fills gaps. The
+    first frames are rendered first, then planned together: a planner with ``plan_many``
+    (openai) keeps its ``concurrency`` requests in flight."""
     from tqdm import tqdm
 
     from bridgelang.core.case import scene_seed
@@ -203,30 +206,40 @@ def _plan(args) -> int:
         raise ValueError(f"--episodes must be 1..50, got {args.episodes}")
     cache = PlanCache(_build_planner(args), Path(args.cache))
     protocol, info = get_protocol(args.protocol), cache.info
-    statuses: dict[str, int] = {}
     from bridgelang.envs.libero_env import LiberoEnv
 
-    with tqdm(total=len(tasks(suite)) * args.episodes, desc=f"plans {suite}", unit="plan") as bar:
+    items = []
+    with tqdm(total=len(tasks(suite)) * args.episodes, desc=f"first frames {suite}", unit="frame") as bar:
         for task in tasks(suite):
             with LiberoEnv(task, cameras=info.needs_image, camera_size=protocol.camera_size, sim=args.sim) as env:
                 for init in range(args.episodes):
                     reset_and_settle(env, init, scene_seed(suite, task.task_id, init, args.seed), protocol)
                     image, scene = first_frame(env, info, task.language)
-                    result = cache.plan(image, task.language, scene)
-                    statuses[result.status] = statuses.get(result.status, 0) + 1
+                    items.append((image, task.language, scene))
                     bar.update(1)
-    print(f"{cache.calls} planner calls made, {cache.hits} plans already cached; statuses {statuses}; cache {args.cache} "
-          f"({len(cache)} plans)")
+    start = time.perf_counter()
+    results = cache.plan_many(items)
+    wall = time.perf_counter() - start
+    statuses: dict[str, int] = {}
+    for result in results:
+        statuses[result.status] = statuses.get(result.status, 0) + 1
+    in_flight = getattr(cache.planner, "concurrency", 1)
+    rate = f"{cache.calls / wall:.2f} plans/s with {in_flight} in flight" if cache.calls else "nothing to plan"
+    print(f"{cache.calls} planner calls made in {wall:.1f} s ({rate}), {cache.hits} plans already cached; "
+          f"statuses {statuses}; cache {args.cache} ({len(cache)} plans)")
     cache.close()
     return 0
 
 
 def _serve_planner(args) -> int:
+    from bridgelang.planners import PLANNERS
     from bridgelang.serve.planner import serve
 
-    planner = _build_planner(args)
-    print(f"serving planner {planner.info.name} ({planner.info.kind}) on http://{args.host}:{args.port}/v1", flush=True)
-    serve(planner, args.host, args.port, args.model_name)
+    PLANNERS.check(args.planner)  # a wrong name fails now; the model itself loads while the server answers 503
+    print(f"serving planner {args.planner} as model {args.model_name!r} on http://{args.host}:{args.port}/v1 "
+          f"(503 until it has loaded)", flush=True)
+    serve(lambda: _build_planner(args), args.host, args.port, args.model_name,
+          max_body_bytes=args.max_body_mb * 1024 * 1024, max_queue=args.max_queue)
     return 0
 
 
@@ -383,6 +396,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=8000)
     p.add_argument("--model-name", default="planner", help="the model id the server reports")
+    p.add_argument("--max-body-mb", type=int, default=32, help="larger request bodies get 413 (default 32)")
+    p.add_argument("--max-queue", type=int, default=16, help="requests waiting for the backend before 429 (default 16)")
     _planner_args(p)
     p.set_defaults(func=_serve_planner)
     p = sub.add_parser("serve-policy", help="serve a policy on OpenVLA's /act route (or openpi's websocket protocol), "

@@ -85,7 +85,6 @@ def test_a_paraphrased_suite_grounds_to_what_its_original_does():
     from pathlib import Path
 
     from bridgelang.envs.snapshot import load_snapshot
-    from bridgelang.policies.scripted.policy import ScriptedPolicy
 
     scenes = Path(__file__).resolve().parents[1] / "fixtures" / "scenes"
     differ = []
@@ -95,11 +94,11 @@ def test_a_paraphrased_suite_grounds_to_what_its_original_does():
             if _grounded(scene, original.language) != _grounded(scene, paraphrase.language):
                 differ.append((suite, original.task_id, paraphrase.language))
     assert differ == []
-    assert ScriptedPolicy  # the grounding below is the scripted policy's own
 
 
 def _grounded(scene, text):
-    """(verb, objects, place) per placement: what an executor would act on."""
+    """(verb, object, relation, place) per object acted on, with the scripted policy's own
+    grounding: what an executor would act on."""
     from bridgelang.policies.scripted.grounding import candidates, ground_object, split_conjunction
     from bridgelang.policies.scripted.targets import resolve_place
 

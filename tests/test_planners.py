@@ -78,33 +78,41 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture(scope="module")
-def planner_server(tiny_model):
-    """A real loopback server: ``bridgelang serve-planner`` with the hf planner on the tiny model."""
+def start_server(tiny_model, *extra: str, wait: bool = True):
+    """A real loopback ``bridgelang serve-planner`` with the hf planner on the tiny model:
+    (process, base URL)."""
     pytest.importorskip("fastapi")
     pytest.importorskip("uvicorn")
     port = _free_port()
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen(
         [sys.executable, "-m", "bridgelang.cli", "serve-planner", "--planner", "hf", "--planner-option",
-         f"model_path={tiny_model}", "--planner-option", "max_new_tokens=48", "--port", str(port), "--model-name", "tiny"],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+         f"model_path={tiny_model}", "--planner-option", "max_new_tokens=48", "--port", str(port), "--model-name", "tiny",
+         *extra], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     url = f"http://127.0.0.1:{port}"
-    for _ in range(240):
+    for _ in range(480):
         try:
-            with urllib.request.urlopen(f"{url}/health", timeout=1) as r:
-                if json.loads(r.read())["status"] == "ok":
-                    break
-        except OSError:
+            with urllib.request.urlopen(f"{url}/health" if wait else f"{url}/v1/models", timeout=1) as r:
+                if not wait or json.loads(r.read())["status"] == "ok":
+                    return proc, f"{url}/v1"
+        except OSError:  # not listening yet, or 503 while the model loads
             if proc.poll() is not None:
                 pytest.fail(f"serve-planner exited: {proc.stdout.read()}")
-            time.sleep(0.5)
-    else:
-        proc.kill()
-        pytest.fail("serve-planner did not answer /health in 120 s")
-    yield f"{url}/v1"
+            time.sleep(0.25)
+    proc.kill()
+    pytest.fail("serve-planner did not answer in 120 s")
+
+
+def stop_server(proc) -> None:
     proc.terminate()
     proc.wait(timeout=20)
+
+
+@pytest.fixture(scope="module")
+def planner_server(tiny_model):
+    proc, url = start_server(tiny_model, "--max-body-mb", "1")
+    yield url
+    stop_server(proc)
 
 
 def test_openai_over_loopback_returns_what_the_model_writes(planner_server, hf_planner, frame):
@@ -113,27 +121,46 @@ def test_openai_over_loopback_returns_what_the_model_writes(planner_server, hf_p
     assert result.status == "degenerate" and result.error is None and planner.attempts == 1
     # the PNG data URL round-trips exactly, decoding is greedy: the same text as in-process
     assert result.raw == hf_planner.plan(frame, TASK).raw
+    assert result.finish_reason in ("stop", "length") and 0 < result.usage["completion_tokens"] <= 48
+
+
+def test_a_reply_cut_at_max_tokens_is_a_truncated_plan(planner_server, frame):
+    planner = OpenAIPlanner(base_url=planner_server, model="tiny", max_tokens=5)
+    result = planner.plan(frame, TASK)
+    assert result.finish_reason == "length" and result.usage["completion_tokens"] == 5
+    assert result.status == "degenerate" and result.degenerate == "truncation"
+    assert "MAX_TOKENS" in {f.code for f in result.findings}
 
 
 def test_openai_batch_keeps_order_under_bounded_concurrency(planner_server, frame):
     planner = OpenAIPlanner(base_url=planner_server, model="tiny", concurrency=2)
     results = planner.plan_many([(frame, TASK), (frame[::-1].copy(), TASK), (frame, TASK)])
     assert [r.status for r in results] == ["degenerate"] * 3
-    assert results[0].raw == results[2].raw
-
-
-def test_openai_server_rejects_a_request_without_a_task(planner_server):
-    req = urllib.request.Request(f"{planner_server}/chat/completions", data=b'{"messages": []}',
-                                 headers={"Content-Type": "application/json"})
-    with pytest.raises(urllib.error.HTTPError) as err:
-        urllib.request.urlopen(req, timeout=10)
-    assert err.value.code == 400
+    assert results[0].raw == results[2].raw and planner.attempts == 3
 
 
 def test_a_dead_server_is_an_error_result_after_the_retries(frame):
-    planner = OpenAIPlanner(base_url=f"http://127.0.0.1:{_free_port()}/v1", retries=2, backoff_s=0.01, timeout_s=2)
+    planner = OpenAIPlanner(base_url=f"http://127.0.0.1:{_free_port()}/v1", retries=2, timeout_s=2)
     result = planner.plan(frame, TASK)
-    assert result.status == "error" and "after 3 attempts" in result.error and planner.attempts == 3
+    assert result.status == "error" and "APIConnectionError" in result.error and planner.attempts == 3
+
+
+def test_a_server_that_stalls_past_the_timeout_is_an_error_result(frame):
+    with socket.socket() as stall:  # a stand-in server: accepts the connection, never answers
+        stall.bind(("127.0.0.1", 0))
+        stall.listen(8)
+        planner = OpenAIPlanner(base_url=f"http://127.0.0.1:{stall.getsockname()[1]}/v1", retries=1, timeout_s=0.5)
+        start = time.perf_counter()
+        result = planner.plan(frame, TASK)
+    assert result.status == "error" and "APITimeoutError" in result.error and planner.attempts == 2
+    assert time.perf_counter() - start < 10
+
+
+def test_the_run_goes_on_after_a_dead_server(tmp_path, frame):
+    cache = PlanCache(OpenAIPlanner(base_url=f"http://127.0.0.1:{_free_port()}/v1", retries=0, timeout_s=1),
+                      tmp_path / "plans.sqlite")
+    results = cache.plan_many([(frame, TASK, None), (frame[::-1].copy(), TASK, None)])
+    assert [r.status for r in results] == ["error", "error"] and len(cache) == 0  # errors are retried next time
 
 
 def test_openai_rejects_a_bad_base_url():
@@ -146,3 +173,98 @@ def test_the_cache_spares_the_second_hf_call(tmp_path, hf_planner, frame):
     first, second = cache.plan(frame, TASK), cache.plan(frame, TASK)
     assert (cache.calls, cache.hits) == (1, 1)
     assert second.cached and second.raw == first.raw and second.status == first.status
+
+
+# -- the official openai client against serve-planner ---------------------------------------------
+@pytest.fixture(scope="module")
+def client(planner_server):
+    openai = pytest.importorskip("openai")
+    return openai.OpenAI(base_url=planner_server, api_key="EMPTY", max_retries=0, timeout=60)
+
+
+def _messages(frame):
+    from bridgelang.planners.openai_chat import chat_messages
+    from bridgelang.text.prompt import DEFAULT_PROMPT
+
+    return chat_messages(DEFAULT_PROMPT, TASK, frame)
+
+
+def test_official_client_lists_the_model(client):
+    assert [m.id for m in client.models.list().data] == ["tiny"]
+
+
+def test_official_client_chat_with_an_image_reports_length_and_usage(client, frame, hf_planner):
+    reply = client.chat.completions.create(model="tiny", messages=_messages(frame), max_tokens=5, temperature=0)
+    choice = reply.choices[0]
+    assert choice.finish_reason == "length" and reply.usage.completion_tokens == 5
+    assert reply.usage.prompt_tokens > 50 and reply.usage.total_tokens == reply.usage.prompt_tokens + 5
+    longer = client.chat.completions.create(model="tiny", messages=_messages(frame), max_tokens=12, temperature=0)
+    assert longer.choices[0].message.content.startswith(choice.message.content)  # greedy: a prefix
+
+
+def test_official_client_streams_server_sent_events(client, frame):
+    whole = client.chat.completions.create(model="tiny", messages=_messages(frame), max_tokens=8, temperature=0)
+    chunks = list(client.chat.completions.create(model="tiny", messages=_messages(frame), max_tokens=8, temperature=0,
+                                                 stream=True, stream_options={"include_usage": True}))
+    text = "".join(c.choices[0].delta.content or "" for c in chunks if c.choices)
+    assert text == whole.choices[0].message.content
+    assert [c.choices[0].finish_reason for c in chunks if c.choices][-1] == "length"
+    assert chunks[-1].usage.completion_tokens == 8
+
+
+def test_stop_seed_and_temperature_are_honoured(client, frame):
+    base = client.chat.completions.create(model="tiny", messages=_messages(frame), max_tokens=16, temperature=0)
+    text = base.choices[0].message.content
+    stop = text[len(text) // 2:len(text) // 2 + 3]
+    cut = client.chat.completions.create(model="tiny", messages=_messages(frame), max_tokens=16, temperature=0, stop=stop)
+    assert cut.choices[0].message.content == text[:text.index(stop)] and cut.choices[0].finish_reason == "stop"
+    a, b = (client.chat.completions.create(model="tiny", messages=_messages(frame), max_tokens=16, temperature=1.5,
+                                           seed=3).choices[0].message.content for _ in range(2))
+    assert a == b  # sampled, and seeded
+
+
+def test_errors_come_in_openais_shape_with_their_status(client, planner_server, frame):
+    openai = pytest.importorskip("openai")
+    cases = [
+        (openai.BadRequestError, 400, dict(model="tiny", messages=[])),
+        (openai.NotFoundError, 404, dict(model="no-such-model", messages=_messages(frame))),
+        (openai.BadRequestError, 400, dict(model="tiny", messages=_messages(frame), n=2)),
+        (openai.BadRequestError, 400, dict(model="tiny", messages=_messages(frame), max_tokens=0)),
+    ]
+    for kind, status, kwargs in cases:
+        with pytest.raises(kind) as err:
+            client.chat.completions.create(**kwargs)
+        assert err.value.status_code == status
+        body = err.value.response.json()["error"]
+        assert set(body) == {"message", "type", "param", "code"} and body["message"]
+    huge = [{"role": "user", "content": [{"type": "text", "text": "Task: x"},
+                                         {"type": "image_url", "image_url": {"url": "data:image/png;base64," + "A" * 2_000_000}}]}]
+    with pytest.raises(openai.APIStatusError) as err:  # over the server's --max-body-mb 1
+        client.chat.completions.create(model="tiny", messages=huge)
+    assert err.value.status_code == 413 and err.value.response.json()["error"]["code"] == "request_too_large"
+
+
+def test_concurrent_requests_are_queued_and_none_crashes_the_server(client, frame):
+    from concurrent.futures import ThreadPoolExecutor
+
+    def ask(_):
+        return client.chat.completions.create(model="tiny", messages=_messages(frame), max_tokens=4).choices[0].message.content
+
+    with ThreadPoolExecutor(max_workers=6) as pool:
+        texts = list(pool.map(ask, range(6)))
+    assert len(set(texts)) == 1  # one at a time, greedy: all the same
+    assert client.models.list().data[0].id == "tiny"
+
+
+def test_the_server_answers_503_while_the_model_loads(tiny_model, frame):
+    openai = pytest.importorskip("openai")
+    proc, url = start_server(tiny_model, wait=False)  # listening, the model still loading
+    try:
+        early = openai.OpenAI(base_url=url, api_key="EMPTY", max_retries=0, timeout=30)
+        with pytest.raises(openai.APIStatusError) as err:
+            early.chat.completions.create(model="tiny", messages=_messages(frame), max_tokens=2)
+        assert err.value.status_code == 503 and err.value.response.json()["error"]["code"] == "model_loading"
+        patient = openai.OpenAI(base_url=url, api_key="EMPTY", max_retries=8, timeout=30)  # the client retries 503
+        assert patient.chat.completions.create(model="tiny", messages=_messages(frame), max_tokens=2).choices
+    finally:
+        stop_server(proc)

@@ -9,6 +9,7 @@ safe: SQLite serialises them, and a key written twice keeps its first plan.
 
 from __future__ import annotations
 
+import json
 import sqlite3
 import time
 from pathlib import Path
@@ -17,7 +18,8 @@ from bridgelang.planners.result import PlanResult, error_result, image_hash, res
 
 SCHEMA = """CREATE TABLE IF NOT EXISTS plans (
     key TEXT PRIMARY KEY, planner_id TEXT, config_hash TEXT, task TEXT, image_hash TEXT,
-    raw TEXT, status TEXT, error TEXT, latency_s REAL, created_at TEXT)"""
+    raw TEXT, status TEXT, error TEXT, latency_s REAL, created_at TEXT, generation TEXT)"""
+COLUMNS = "key, planner_id, config_hash, task, image_hash, raw, status, error, latency_s, created_at, generation"
 
 
 def frame_key(image, scene=None) -> str:
@@ -49,6 +51,10 @@ class PlanCache:
             db.execute("PRAGMA journal_mode=WAL")
             db.execute(SCHEMA)
             db.execute("SELECT key, raw, status FROM plans LIMIT 1").fetchall()
+            columns = {row[1] for row in db.execute("PRAGMA table_info(plans)")}
+            if "generation" not in columns:  # a cache from before finish_reason and usage were kept
+                with db:
+                    db.execute("ALTER TABLE plans ADD COLUMN generation TEXT")
             return db
         except sqlite3.DatabaseError as exc:
             raise PlanCacheError(
@@ -65,7 +71,8 @@ class PlanCache:
 
     def plan(self, image, task: str, scene=None) -> PlanResult:
         key = self.key(image, task, scene)
-        row = self._db.execute("SELECT raw, status, error, latency_s FROM plans WHERE key = ?", (key,)).fetchone()
+        row = self._db.execute("SELECT raw, status, error, latency_s, generation FROM plans WHERE key = ?",
+                               (key,)).fetchone()
         if row is not None:
             self.hits += 1
             return self._from_row(row)
@@ -75,18 +82,47 @@ class PlanCache:
             self._store(key, task, frame_key(image, scene), result)
         return result
 
+    def plan_many(self, items: list[tuple]) -> list[PlanResult]:
+        """Plans for (image, task, scene) items in order: hits from the store, the misses made
+        together (the wrapped planner's ``plan_many`` when it has one, else one by one)."""
+        results: list[PlanResult | None] = [None] * len(items)
+        missing = []
+        for i, (image, task, scene) in enumerate(items):
+            row = self._db.execute("SELECT raw, status, error, latency_s, generation FROM plans WHERE key = ?",
+                                   (self.key(image, task, scene),)).fetchone()
+            if row is not None:
+                self.hits += 1
+                results[i] = self._from_row(row)
+            else:
+                missing.append(i)
+        if missing:
+            self.calls += len(missing)
+            if hasattr(self.planner, "plan_many") and all(items[i][2] is None for i in missing):
+                made = self.planner.plan_many([items[i][:2] for i in missing])
+            else:
+                made = [self.planner.plan(*items[i]) for i in missing]
+            for i, result in zip(missing, made):
+                image, task, scene = items[i]
+                if result.status != "error":
+                    self._store(self.key(image, task, scene), task, frame_key(image, scene), result)
+                results[i] = result
+        return results
+
     def _from_row(self, row) -> PlanResult:
-        raw, status, error, latency = row
+        raw, status, error, latency, generation = row
         ids = dict(planner_id=self.planner.info.name, config_hash=self.planner.config_hash, latency_s=latency)
-        result = error_result(error, **ids) if status == "error" else result_from_text(raw, **ids)
+        how = json.loads(generation) if generation else {}
+        result = error_result(error, **ids) if status == "error" else \
+            result_from_text(raw, **ids, finish_reason=how.get("finish_reason"), usage=how.get("usage"))
         return PlanResult(**{**result.__dict__, "cached": True})
 
     def _store(self, key, task, frame: str, result: PlanResult) -> None:
         with self._db:
             self._db.execute(
-                "INSERT OR IGNORE INTO plans VALUES (?,?,?,?,?,?,?,?,?,?)",
+                f"INSERT OR IGNORE INTO plans ({COLUMNS}) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
                 (key, self.planner.info.name, self.planner.config_hash, task, frame, result.raw,
-                 result.status, result.error, result.latency_s, time.strftime("%Y-%m-%dT%H:%M:%S")),
+                 result.status, result.error, result.latency_s, time.strftime("%Y-%m-%dT%H:%M:%S"),
+                 json.dumps({"finish_reason": result.finish_reason, "usage": result.usage})),
             )
 
     def __len__(self) -> int:

@@ -1,8 +1,9 @@
 """``hf``: Qwen2.5-VL, or any image-text-to-text model in transformers, from a local path.
 
 The shared prompt goes in through the model's chat template; decoding is greedy with
-``max_new_tokens``; a repetition guard stops a loop early and the result is marked
-degenerate. Without torchvision the stock Qwen2.5-VL processor refuses to load (it demands a
+``max_new_tokens`` (a reply cut there is a truncated plan); a repetition guard stops a loop
+early and the result is marked degenerate. ``chat`` is what ``serve-planner`` calls: it also says
+why generation stopped and counts the tokens, and samples when asked for a temperature. Without torchvision the stock Qwen2.5-VL processor refuses to load (it demands a
 video processor), so an image-only variant is used.
 """
 
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from bridgelang.planners import PlannerInfo
-from bridgelang.planners.result import PlanResult, config_hash, error_result, timed_plan
+from bridgelang.planners.result import Completion, PlanResult, config_hash, error_result, timed_plan
 from bridgelang.text.lenient import find_repetition
 from bridgelang.text.prompt import DEFAULT_PROMPT, PlannerPrompt
 
@@ -34,7 +35,7 @@ def _require(module: str, extra: str = "hf"):
         return importlib.import_module(module)
     except ImportError as exc:
         raise MissingExtraError(
-            f"the hf planner needs {module!r} ({exc}); install it with: pip install -e '.[{extra}]'"
+            f"the {extra} planner needs {module!r} ({exc}); install it with: pip install -e '.[{extra}]'"
         ) from exc
 
 
@@ -123,6 +124,16 @@ class HFPlanner:
                                         "max_new_tokens": self.max_new_tokens, "dtype": dtype, "prompt": prompt.digest})
 
     def generate(self, image: np.ndarray, task: str) -> tuple[str, bool]:
+        completion, looped = self._generate(image, task)
+        return completion.text, looped
+
+    def chat(self, image: np.ndarray, task: str, *, max_tokens: int | None = None, temperature: float = 0.0,
+             seed: int | None = None) -> Completion:
+        """What ``serve-planner`` answers with: the text, why generation stopped, and token counts.
+        Greedy at temperature 0; sampled (seeded by ``seed``) above it."""
+        return self._generate(image, task, max_tokens, temperature, seed)[0]
+
+    def _generate(self, image, task, max_tokens=None, temperature=0.0, seed=None) -> tuple[Completion, bool]:
         import torch
         from PIL import Image
 
@@ -131,11 +142,20 @@ class HFPlanner:
         inputs = self.processor(text=[text], images=[Image.fromarray(np.asarray(image, dtype=np.uint8))],
                                 return_tensors="pt", return_mm_token_type_ids=True).to(self.device)
         prompt_len = inputs["input_ids"].shape[1]
+        limit = max_tokens or self.max_new_tokens
         guard = RepetitionGuard(self.processor.tokenizer, prompt_len)
+        sampling = {"do_sample": True, "temperature": float(temperature)} if temperature else {"do_sample": False}
+        if seed is not None:
+            torch.manual_seed(int(seed))
         with torch.inference_mode():
-            out = self.model.generate(**inputs, max_new_tokens=self.max_new_tokens, do_sample=False,
-                                      stopping_criteria=[guard])
-        return self.processor.tokenizer.decode(out[0, prompt_len:], skip_special_tokens=True), guard.tripped
+            out = self.model.generate(**inputs, max_new_tokens=limit, stopping_criteria=[guard], **sampling)
+        new = out[0, prompt_len:]
+        eos = self.model.generation_config.eos_token_id
+        eos = set(eos if isinstance(eos, (list, tuple)) else [eos])
+        hit_limit = len(new) >= limit and int(new[-1]) not in eos
+        completion = Completion(self.processor.tokenizer.decode(new, skip_special_tokens=True),
+                                "length" if hit_limit else "stop", int(prompt_len), int(len(new)))
+        return completion, guard.tripped
 
     def plan(self, image, task: str, scene=None) -> PlanResult:
         ids = dict(planner_id=self.info.name, config_hash=self.config_hash)
@@ -143,10 +163,10 @@ class HFPlanner:
             return error_result("the hf planner needs the first camera frame", latency_s=0.0, **ids)
         looped = False
 
-        def produce() -> str:
+        def produce() -> Completion:
             nonlocal looped
-            text, looped = self.generate(image, task)
-            return text
+            completion, looped = self._generate(image, task)
+            return completion
 
         result = timed_plan(produce, **ids)
         if looped and result.status != "degenerate":  # stopped by the guard: never a usable plan

@@ -1,9 +1,12 @@
 """``openai``: any OpenAI-compatible Chat Completions server (vLLM, SGLang, Ollama, LM Studio,
-``bridgelang serve-planner``), the first frame sent as a PNG data URL.
+``bridgelang serve-planner``) through the official ``openai`` client, the first frame sent as a
+PNG data URL.
 
-Timeouts and retries with exponential backoff (``core.transport``, shared with the policy
-clients): a dead or slow server ends as a plan with status ``error`` and its reason, never as
-an exception that stops the run. ``plan_many``
+The client owns the protocol, timeouts and retries; a dead or slow server ends as a plan with
+status ``error`` and its reason, never as an exception that stops the run. Decoding is greedy
+(``temperature=0``) with ``max_tokens`` and an optional ``seed`` passed through. The server's
+``finish_reason`` and token usage go into the plan result, and a reply cut at ``max_tokens``
+(``finish_reason == "length"``) is a truncated plan whatever its text looks like. ``plan_many``
 bounds how many requests are in flight when plans are pre-generated in a batch.
 """
 
@@ -16,10 +19,11 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from bridgelang.core.transport import HttpTransport
 from bridgelang.planners import PlannerInfo
-from bridgelang.planners.result import PlanResult, config_hash, error_result, timed_plan
+from bridgelang.planners.result import Completion, PlanResult, config_hash, error_result, timed_plan
 from bridgelang.text.prompt import DEFAULT_PROMPT, PlannerPrompt
+
+NO_KEY = "EMPTY"  # what vLLM's docs pass when the server wants no key: the client insists on one
 
 
 def data_url(image: np.ndarray) -> str:
@@ -44,30 +48,34 @@ class OpenAIPlanner:
 
     def __init__(self, base_url: str = "http://127.0.0.1:8000/v1", model: str = "planner",
                  api_key_env: str = "OPENAI_API_KEY", timeout_s: float | str = 60.0, retries: int | str = 3,
-                 backoff_s: float | str = 1.0, max_tokens: int | str = 256, concurrency: int | str = 4,
+                 max_tokens: int | str = 256, seed: int | str | None = None, concurrency: int | str = 4,
                  prompt: PlannerPrompt = DEFAULT_PROMPT):
         if not base_url.startswith(("http://", "https://")):
             raise ValueError(f"base_url must start with http:// or https://, got {base_url!r}")
-        self.base_url, self.model = base_url.rstrip("/"), model
-        api_key = os.environ.get(api_key_env, "")  # the key itself is never recorded
-        self.transport = HttpTransport(self.base_url, timeout_s=timeout_s, retries=retries, backoff_s=backoff_s,
-                                       headers={"Authorization": f"Bearer {api_key}"} if api_key else {})
-        self.max_tokens, self.concurrency, self.prompt = int(max_tokens), int(concurrency), prompt
+        self.base_url, self.model, self.prompt = base_url.rstrip("/"), model, prompt
+        self.max_tokens, self.concurrency = int(max_tokens), int(concurrency)
+        self.seed = None if seed in (None, "", "none") else int(seed)
         if self.concurrency < 1:
             raise ValueError(f"need concurrency >= 1, got {concurrency}")
+        if self.max_tokens < 1:
+            raise ValueError(f"need max_tokens >= 1, got {max_tokens}")
+        self.attempts = 0  # requests sent, retries included
+        self.client = _client(self.base_url, os.environ.get(api_key_env) or NO_KEY, float(timeout_s), int(retries),
+                              self._count)
+        # the key itself is never recorded; the seed changes what a sampling server writes
         self.config_hash = config_hash({"planner": "openai", "base_url": self.base_url, "model": model,
-                                        "max_tokens": self.max_tokens, "prompt": prompt.digest})
+                                        "max_tokens": self.max_tokens, "seed": self.seed, "prompt": prompt.digest})
 
-    @property
-    def attempts(self) -> int:
-        """Requests sent, retries included."""
-        return self.transport.attempts
+    def _count(self, request) -> None:
+        self.attempts += 1
 
-    def complete(self, image: np.ndarray, task: str) -> str:
-        body = {"model": self.model, "messages": chat_messages(self.prompt, task, image),
-                "max_tokens": self.max_tokens, "temperature": 0.0}
-        reply = self.transport.post_json("chat/completions", body)
-        return reply["choices"][0]["message"]["content"] or ""
+    def complete(self, image: np.ndarray, task: str) -> Completion:
+        extra = {} if self.seed is None else {"seed": self.seed}
+        reply = self.client.chat.completions.create(model=self.model, messages=chat_messages(self.prompt, task, image),
+                                                    max_tokens=self.max_tokens, temperature=0.0, **extra)
+        choice, usage = reply.choices[0], reply.usage
+        return Completion(choice.message.content or "", choice.finish_reason,
+                          usage.prompt_tokens if usage else None, usage.completion_tokens if usage else None)
 
     def plan(self, image, task: str, scene=None) -> PlanResult:
         ids = dict(planner_id=self.info.name, config_hash=self.config_hash)
@@ -79,3 +87,15 @@ class OpenAIPlanner:
         """Plans for (image, task) pairs, at most ``concurrency`` requests at a time, in order."""
         with ThreadPoolExecutor(max_workers=self.concurrency) as pool:
             return list(pool.map(lambda it: self.plan(*it), items))
+
+
+def _client(base_url: str, api_key: str, timeout_s: float, retries: int, on_request):
+    from bridgelang.planners.hf import _require
+
+    httpx2 = _require("httpx2", extra="openai")
+    OpenAI = _require("openai", extra="openai").OpenAI
+
+    # a connection pool as large as any plan_many may need; every attempt is counted
+    http = httpx2.Client(timeout=timeout_s, event_hooks={"request": [on_request]},
+                         limits=httpx2.Limits(max_connections=64, max_keepalive_connections=16))
+    return OpenAI(base_url=base_url, api_key=api_key, timeout=timeout_s, max_retries=retries, http_client=http)

@@ -1,78 +1,275 @@
 """``bridgelang serve-planner``: any registered planner behind an OpenAI-compatible route.
 
-The paper runs its planner as a service for several VLA clients; this is that service.
-``POST /v1/chat/completions`` takes the shared prompt with the image as a data URL and
-answers with the plan text; ``GET /health`` and ``GET /v1/models`` answer too.
+The paper runs its planner as a service for several VLA clients; this is that service, speaking
+the protocol the official ``openai`` client, vLLM's and SGLang's docs use:
+
+- ``POST /v1/chat/completions`` takes the shared prompt with the image as a data URL.
+  ``finish_reason`` is ``"length"`` when generation stopped at ``max_tokens``, else ``"stop"``;
+  ``usage`` carries prompt, completion and total tokens (a backend without a tokenizer counts
+  words and says so in ``bridgelang.token_unit``). ``stream: true`` is served as server-sent
+  events in OpenAI's chunk format ending with ``data: [DONE]``; the backends here do not stream
+  token by token, so the whole text comes as one content chunk.
+- ``temperature``, ``max_tokens``, ``seed`` and ``stop`` are honoured (a backend that cannot
+  sample rejects a temperature above 0); other sampling options with non-default values, and
+  ``n`` > 1, are rejected, never silently ignored.
+- Errors come in OpenAI's shape, ``{"error": {"message", "type", "param", "code"}}``: 400 for a
+  malformed request, 404 for an unknown model, 413 for a body over ``max_body_bytes`` (read in
+  chunks, so a huge image never sits in memory), 429 when the queue is full, 503 while the model
+  loads, 500 when the backend fails.
+- The backend is not assumed thread-safe: requests wait, at most ``max_queue`` of them, and run
+  one at a time.
+- ``GET /health`` (503 until the model is loaded) and ``GET /v1/models`` answer too.
 """
 
-from __future__ import annotations
-
 import base64
+import binascii
 import io
+import json
 import re
+import threading
 import time
 
 import numpy as np
 
+from bridgelang.planners.result import Completion
+
 TASK_LINE = re.compile(r"Task:\s*(.*?)\s*(?:\n|$)")
+MAX_BODY_BYTES = 32 * 1024 * 1024  # a 224x224 PNG frame is ~150 KB; 32 MB is any sane image
+MAX_QUEUE = 16
+# options a chat server may be sent that change what it writes: rejected unless at their default
+UNSUPPORTED = {"top_p": 1, "n": 1, "presence_penalty": 0, "frequency_penalty": 0, "logprobs": False,
+               "top_logprobs": None, "tools": None, "response_format": None, "logit_bias": None}
+
+
+class RequestError(Exception):
+    """A request the server answers with an error in OpenAI's shape."""
+
+    def __init__(self, status: int, message: str, param: str | None = None, code: str | None = None,
+                 kind: str = "invalid_request_error"):
+        super().__init__(message)
+        self.status, self.param, self.code, self.kind = status, param, code, kind
+
+    def body(self) -> dict:
+        return {"error": {"message": str(self), "type": self.kind, "param": self.param, "code": self.code}}
 
 
 def parse_request(body: dict) -> tuple[np.ndarray | None, str]:
     """(image, task) from chat messages: the last user message's image and its ``Task:`` line."""
     from PIL import Image
 
-    users = [m for m in body.get("messages", []) if m.get("role") == "user"]
+    messages = body.get("messages")
+    if not isinstance(messages, list) or not messages:
+        raise RequestError(400, "messages must be a non-empty list of chat messages", "messages")
+    users = [m for m in messages if isinstance(m, dict) and m.get("role") == "user"]
     if not users:
-        raise ValueError("no user message in the request")
-    content = users[-1]["content"]
+        raise RequestError(400, "no user message in the request", "messages")
+    content = users[-1].get("content")
     parts = [{"type": "text", "text": content}] if isinstance(content, str) else content
-    text = " ".join(p.get("text", "") for p in parts if p.get("type") == "text")
+    if not isinstance(parts, list):
+        raise RequestError(400, "a user message's content must be a string or a list of parts", "messages")
+    text = " ".join(p.get("text", "") for p in parts if isinstance(p, dict) and p.get("type") == "text")
     image = None
     for p in parts:
-        if p.get("type") == "image_url":
-            url = p["image_url"]["url"] if isinstance(p["image_url"], dict) else p["image_url"]
-            if not url.startswith("data:image/"):
-                raise ValueError(f"only data: image URLs are accepted, got {url[:40]!r}")
-            raw = base64.b64decode(url.split(",", 1)[1])
-            image = np.asarray(Image.open(io.BytesIO(raw)).convert("RGB"))
+        if isinstance(p, dict) and p.get("type") == "image_url":
+            url = p["image_url"]["url"] if isinstance(p.get("image_url"), dict) else p.get("image_url")
+            if not isinstance(url, str) or not url.startswith("data:image/"):
+                raise RequestError(400, f"only data: image URLs are accepted, got {str(url)[:40]!r}", "messages")
+            try:
+                raw = base64.b64decode(url.split(",", 1)[1])
+                image = np.asarray(Image.open(io.BytesIO(raw)).convert("RGB"))
+            except (IndexError, binascii.Error, OSError, ValueError) as exc:
+                raise RequestError(400, f"the image does not decode: {exc}", "messages") from None
     m = TASK_LINE.search(text)
     task = m.group(1) if m else text.strip()
     if not task:
-        raise ValueError("the user message holds no task")
+        raise RequestError(400, "the user message holds no task", "messages")
     return image, task
 
 
-def make_app(planner, model_name: str = "planner"):
-    from fastapi import FastAPI, HTTPException
+def generation_options(body: dict, can_sample: bool) -> dict:
+    """``max_tokens``, ``temperature``, ``seed`` and ``stop``, checked; anything else that would
+    change the text is refused by name."""
+    for name, default in UNSUPPORTED.items():
+        if body.get(name, default) not in (default, None) and not (name == "n" and body.get(name) == 1):
+            raise RequestError(400, f"{name}={body[name]!r} is not supported by this server", name, "unsupported")
+    out: dict = {}
+    tokens = body.get("max_completion_tokens", body.get("max_tokens"))
+    if tokens is not None:
+        if not isinstance(tokens, int) or isinstance(tokens, bool) or tokens < 1:
+            raise RequestError(400, f"max_tokens must be an integer >= 1, got {tokens!r}", "max_tokens")
+        out["max_tokens"] = tokens
+    temperature = body.get("temperature", 0.0)
+    if not isinstance(temperature, (int, float)) or isinstance(temperature, bool) or not 0 <= temperature <= 2:
+        raise RequestError(400, f"temperature must be a number in [0, 2], got {temperature!r}", "temperature")
+    if temperature and not can_sample:
+        raise RequestError(400, f"temperature={temperature}: this backend only decodes greedily; send 0",
+                           "temperature", "unsupported")
+    out["temperature"] = float(temperature)
+    seed = body.get("seed")
+    if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
+        raise RequestError(400, f"seed must be an integer, got {seed!r}", "seed")
+    out["seed"] = seed
+    stop = body.get("stop")
+    if isinstance(stop, str):
+        stop = [stop]
+    if stop is not None and (not isinstance(stop, list) or len(stop) > 4 or not all(isinstance(s, str) and s for s in stop)):
+        raise RequestError(400, f"stop must be a string or up to 4 strings, got {body.get('stop')!r}", "stop")
+    out["stop"] = stop or []
+    return out
 
+
+def complete(planner, image, task: str, options: dict) -> tuple[Completion, str]:
+    """(completion, token unit). A backend with ``chat`` (hf) counts tokens and stops at
+    max_tokens itself; any other writes its plan, counted and cut in words."""
+    stop = options["stop"]
+    if hasattr(planner, "chat"):
+        done = planner.chat(image, task, max_tokens=options.get("max_tokens"), temperature=options["temperature"],
+                            seed=options["seed"])
+        unit = "token"
+    else:
+        result = planner.plan(image, task)
+        if result.status == "error":
+            raise RequestError(500, f"the planner failed: {result.error}", kind="server_error", code="backend_error")
+        words = result.raw.split()
+        limit = options.get("max_tokens")
+        cut = limit is not None and len(words) > limit
+        text = " ".join(words[:limit]) if cut else result.raw
+        done = Completion(text, "length" if cut else "stop", len(task.split()), min(len(words), limit or len(words)))
+        unit = "word"
+    for s in stop:  # the stop sequence is not part of the answer, as in OpenAI's API
+        if s in done.text:
+            done = Completion(done.text[:done.text.index(s)], "stop", done.prompt_tokens, done.completion_tokens)
+    return done, unit
+
+
+class Backend:
+    """The planner, loaded in the background (503 until then), called one request at a time with
+    at most ``max_queue`` waiting."""
+
+    def __init__(self, factory, max_queue: int = MAX_QUEUE):
+        self.planner, self.error = None, None
+        self._lock, self._slots = threading.Lock(), threading.BoundedSemaphore(max_queue)
+        self._loaded = threading.Event()
+        threading.Thread(target=self._load, args=(factory,), daemon=True).start()
+
+    def _load(self, factory) -> None:
+        try:
+            self.planner = factory()
+        except Exception as exc:  # noqa: BLE001 - reported on every request and on /health
+            self.error = f"{type(exc).__name__}: {exc}"
+        self._loaded.set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        return self._loaded.wait(timeout)
+
+    def ready(self):
+        if not self._loaded.is_set():
+            raise RequestError(503, "the model is loading; retry shortly", kind="service_unavailable", code="model_loading")
+        if self.planner is None:
+            raise RequestError(503, f"the model failed to load: {self.error}", kind="service_unavailable",
+                               code="model_load_failed")
+        return self.planner
+
+    def run(self, fn):
+        if not self._slots.acquire(blocking=False):
+            raise RequestError(429, "too many requests are waiting; retry later", kind="rate_limit_error",
+                               code="queue_full")
+        try:
+            with self._lock:
+                return fn(self.ready())
+        finally:
+            self._slots.release()
+
+
+def make_app(factory, model_name: str = "planner", max_body_bytes: int = MAX_BODY_BYTES, max_queue: int = MAX_QUEUE):
+    from fastapi import FastAPI, Request
+    from fastapi.responses import JSONResponse, StreamingResponse
+    from starlette.concurrency import run_in_threadpool
+
+    backend = Backend(factory, max_queue)
     app = FastAPI(title="bridgelang planner")
+    app.state.backend = backend
+
+    def error(exc: RequestError) -> JSONResponse:
+        return JSONResponse(exc.body(), status_code=exc.status)
 
     @app.get("/health")
     def health():
+        try:
+            planner = backend.ready()
+        except RequestError as exc:
+            return JSONResponse({"status": exc.code, "error": str(exc)}, status_code=503)
         return {"status": "ok", "planner": planner.info.name, "kind": planner.info.kind}
 
     @app.get("/v1/models")
     def models():
-        return {"object": "list", "data": [{"id": model_name, "object": "model", "owned_by": "bridgelang"}]}
+        return {"object": "list", "data": [{"id": model_name, "object": "model", "created": 0, "owned_by": "bridgelang"}]}
 
     @app.post("/v1/chat/completions")
-    def chat(body: dict):
+    async def chat(request: Request):
         try:
+            body = await _read_json(request, max_body_bytes)
+            if body.get("model") != model_name:
+                raise RequestError(404, f"the model {body.get('model')!r} does not exist; this server serves "
+                                   f"{model_name!r}", "model", "model_not_found")
+            planner = backend.ready()
             image, task = parse_request(body)
-        except (ValueError, KeyError) as exc:
-            raise HTTPException(status_code=400, detail=str(exc)) from exc
-        result = planner.plan(image, task)
-        if result.status == "error":
-            raise HTTPException(status_code=500, detail=result.error)
-        return {"id": f"plan-{time.time_ns()}", "object": "chat.completion", "created": int(time.time()),
-                "model": model_name,
-                "choices": [{"index": 0, "message": {"role": "assistant", "content": result.raw}, "finish_reason": "stop"}],
-                "usage": {}, "bridgelang": {"status": result.status, "latency_s": result.latency_s}}
+            options = generation_options(body, can_sample=hasattr(planner, "chat"))
+            done, unit = await run_in_threadpool(backend.run, lambda p: complete(p, image, task, options))
+        except RequestError as exc:
+            return error(exc)
+        reply = _reply(done, unit, model_name)
+        if body.get("stream"):
+            include_usage = bool((body.get("stream_options") or {}).get("include_usage"))
+            return StreamingResponse(_events(reply, include_usage), media_type="text/event-stream")
+        return reply
 
     return app
 
 
-def serve(planner, host: str, port: int, model_name: str) -> None:
+async def _read_json(request, limit: int) -> dict:
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > limit:
+        raise RequestError(413, f"the request body is {int(declared)} bytes, over the limit of {limit}",
+                           code="request_too_large")
+    chunks, size = [], 0
+    async for chunk in request.stream():  # also bounds a body sent without a Content-Length
+        size += len(chunk)
+        if size > limit:
+            raise RequestError(413, f"the request body is over the limit of {limit} bytes", code="request_too_large")
+        chunks.append(chunk)
+    try:
+        body = json.loads(b"".join(chunks) or b"null")
+    except ValueError as exc:
+        raise RequestError(400, f"the body is not JSON: {exc}") from None
+    if not isinstance(body, dict):
+        raise RequestError(400, "the body must be a JSON object")
+    return body
+
+
+def _reply(done: Completion, unit: str, model_name: str) -> dict:
+    return {"id": f"chatcmpl-{time.time_ns()}", "object": "chat.completion", "created": int(time.time()),
+            "model": model_name,
+            "choices": [{"index": 0, "message": {"role": "assistant", "content": done.text},
+                         "finish_reason": done.finish_reason or "stop", "logprobs": None}],
+            "usage": done.usage, "bridgelang": {"token_unit": unit}}
+
+
+def _events(reply: dict, include_usage: bool):
+    base = {"id": reply["id"], "object": "chat.completion.chunk", "created": reply["created"], "model": reply["model"]}
+    choice = reply["choices"][0]
+    chunks = [{**base, "choices": [{"index": 0, "delta": {"role": "assistant", "content": ""}, "finish_reason": None}]},
+              {**base, "choices": [{"index": 0, "delta": {"content": choice["message"]["content"]}, "finish_reason": None}]},
+              {**base, "choices": [{"index": 0, "delta": {}, "finish_reason": choice["finish_reason"]}]}]
+    if include_usage:
+        chunks.append({**base, "choices": [], "usage": reply["usage"]})
+    for chunk in chunks:
+        yield f"data: {json.dumps(chunk)}\n\n"
+    yield "data: [DONE]\n\n"
+
+
+def serve(factory, host: str, port: int, model_name: str, max_body_bytes: int = MAX_BODY_BYTES,
+          max_queue: int = MAX_QUEUE) -> None:
     import uvicorn
 
-    uvicorn.run(make_app(planner, model_name), host=host, port=port, log_level="warning")
+    uvicorn.run(make_app(factory, model_name, max_body_bytes, max_queue), host=host, port=port, log_level="warning")
