@@ -96,3 +96,11 @@ def test_prompt_is_one_shared_object():
     assert PlannerPrompt(system="other").digest != DEFAULT_PROMPT.digest
     with pytest.raises(ValueError, match="must contain"):
         PlannerPrompt(user="no placeholder")
+
+
+def test_an_object_counted_zero_still_lets_its_step_stand():
+    # found by the fuzz profile: "a:a:0" must not delete "grasp a"
+    from bridgelang.text.clean import clean_plan
+    from bridgelang.text.plan import Plan, PlanObject, Subgoal
+
+    assert clean_plan(Plan((PlanObject("a", "a", "0"),), (), (Subgoal("grasp a"),))) == "grasp a"

@@ -95,7 +95,7 @@ def allowed_repeats(clause: str, counts: Mapping[str, int] | None) -> int:
     if not counts:
         return 1
     text = f" {' '.join(clause.replace('_', ' ').split())} "
-    return max([n for name, n in counts.items() if name and f" {name} " in text] or [1])
+    return max([1] + [n for name, n in counts.items() if name and f" {name} " in text])  # a count of 0 is still 1
 
 
 def dedup_rules(clauses: Sequence[str], counts: Mapping[str, int] | None = None) -> list[str]:
