@@ -231,6 +231,43 @@ def _plan(args) -> int:
     return 0
 
 
+def _dataset(args) -> int:
+    """``dataset build``: a source through a teacher into Bridge-CoT records; ``dataset review``:
+    the exported verdicts of the review sheet, summarised."""
+    from bridgelang.cot.build import BuildConfig, Builder, review_sample
+
+    config = BuildConfig(seed=args.seed, review_fraction=args.review_fraction)
+    if args.action == "review":
+        from bridgelang.cot.review import summarise
+
+        if not args.verdicts:
+            raise ValueError("dataset review needs --verdicts, the file the review sheet exported")
+        ids = [r["id"] for r in review_sample(Path(args.out), config)]
+        summary = summarise(ids, args.verdicts)
+        (Path(args.out) / "review_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+        print(f"review of {summary['sample']} sampled records: {summary['reviewed']} reviewed, {summary['counts']}; "
+              f"accepted {summary['accept_rate']}")
+        return 0
+    from tqdm import tqdm
+
+    from bridgelang.cot.readers import BridgeRawReader, LiberoSceneReader
+    from bridgelang.planners.cache import PlanCache
+
+    if args.source == "bridge_raw":
+        if not args.root:
+            raise ValueError("--source bridge_raw needs --root, the BridgeData V2 raw directory")
+        reader = BridgeRawReader(args.root, camera=args.camera)
+    else:
+        reader = LiberoSceneReader([x for x in args.suites.split(",") if x], scenes=args.scenes, seed=args.seed)
+    teacher = PlanCache(_build_planner(args), Path(args.cache or Path(args.out) / "teacher_cache.sqlite"))
+    with tqdm(desc=f"bridge-cot {reader.name}", unit="episode") as bar:
+        summary = Builder(reader, teacher, args.out, config).run(progress=bar)
+    print(f"{summary['episodes']} episodes ({summary['resumed_past']} done before this run): kept {summary['kept']}, "
+          f"dropped {summary['dropped']} {summary['reasons']}; teacher calls {teacher.calls}, cached {teacher.hits}; "
+          f"{summary['build_s']} s; card {Path(args.out) / 'README.md'}")
+    return 0
+
+
 def _serve_planner(args) -> int:
     from bridgelang.planners import PLANNERS
     from bridgelang.serve.planner import serve
@@ -446,6 +483,20 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--replace", action="store_true",
                    help="delete the baselines this one supersedes (same name, another config hash)")
     q.set_defaults(func=_baseline_update)
+    p = sub.add_parser("dataset", help="build Bridge-CoT records with a teacher planner, or summarise their review")
+    p.add_argument("action", choices=("build", "review"))
+    p.add_argument("--out", required=True, help="the data set's directory (records.jsonl, dropped.jsonl, README.md, review.html)")
+    p.add_argument("--source", default="bridge_raw", choices=("bridge_raw", "libero_scenes"))
+    p.add_argument("--root", help="bridge_raw: the BridgeData V2 raw directory (trajectory folders with images0/, lang.txt)")
+    p.add_argument("--camera", default="images0", help="bridge_raw: which camera's frames (default images0)")
+    p.add_argument("--suites", default="libero_spatial,libero_object,libero_goal,libero_10", help="libero_scenes: suites")
+    p.add_argument("--scenes", type=int, default=10, help="libero_scenes: sampled scenes per task (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="samples each episode's frame and the review sample (default 0)")
+    p.add_argument("--review-fraction", type=float, default=0.05, help="share of kept records on the review sheet")
+    p.add_argument("--cache", help="the teacher's plan cache (default <out>/teacher_cache.sqlite): what makes a build resumable")
+    p.add_argument("--verdicts", help="review: the verdicts.json the review sheet exported")
+    _planner_args(p)
+    p.set_defaults(func=_dataset)
     p = sub.add_parser("report", help="write a run's markdown and self-contained HTML report with plots")
     p.add_argument("runs", nargs="+", help="reports/<run-id> (several: their records are reported together)")
     p.add_argument("--out", help="output directory (default: the first run's directory)")
