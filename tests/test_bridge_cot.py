@@ -133,6 +133,11 @@ def test_checks_name_each_reason():
     bad_relation = GOOD.replace("black_bowl:near:plate", "black_bowl:near:stove")
     assert check("t", result_from_text(bad_relation, planner_id="t", config_hash="h", latency_s=0))[0] == \
         ["qc:relation_names_unlisted_object:stove"]
+    # a listed object's trailing words name it; a part of a listed thing is not an unlisted object
+    parts = ("<objects> akita_black_bowl:black:1 wooden_cabinet:brown:1 </objects> <relations> </relations> <subgoals> "
+             "1:open top_drawer 2:place black_bowl in middle_drawer_of_wooden_cabinet 3:close drawer_of_stove </subgoals>")
+    assert check("t", result_from_text(parts, planner_id="t", config_hash="h", latency_s=0))[0] == \
+        ["qc:subgoal_names_unlisted_object:drawer_of_stove"]
 
 
 _CHILD = """

@@ -55,7 +55,8 @@ def frame_index(episode_id: str, n_frames: int, seed: int) -> int:
 
 def qc_reasons(plan: Plan) -> list[str]:
     """Action-vocabulary consistency beyond the strict grammar."""
-    listed = {o.name for o in plan.objects}
+    # "black_bowl" names the listed "akita_black_bowl": a name's trailing words name it too
+    listed = {"_".join(o.name.split("_")[i:]) for o in plan.objects for i in range(len(o.name.split("_")))}
     out = []
     for r in plan.relations:
         for end in (r.subject, r.target):
@@ -63,8 +64,17 @@ def qc_reasons(plan: Plan) -> list[str]:
                 out.append(f"qc:relation_names_unlisted_object:{end}")
     for s in plan.subgoals:
         named = [w for w in s.text.split()[1:] if "_" in w and _NAME.fullmatch(w)]  # names, not words
-        out += [f"qc:subgoal_names_unlisted_object:{w}" for w in named if w not in listed]
+        out += [f"qc:subgoal_names_unlisted_object:{w}" for w in named if w not in listed and not _part(w, listed)]
     return sorted(set(out))
+
+
+PARTS = ("drawer", "door", "compartment", "knob", "handle", "lid", "shelf", "burner")
+
+
+def _part(name: str, listed: set[str]) -> bool:
+    """A part of a listed thing: ``middle_drawer_of_cabinet``, or a part a fixture has (``top_drawer``)."""
+    owner = name.split("_of_")[-1] if "_of_" in name else None
+    return (owner in listed) if owner else name.split("_")[-1] in PARTS
 
 
 def check(task: str, result) -> tuple[list[str], Plan | None]:

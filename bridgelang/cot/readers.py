@@ -82,6 +82,7 @@ class LiberoSceneReader:
         from bridgelang.demos.collect import demo_seed
         from bridgelang.envs.libero_env import LiberoEnv
         from bridgelang.envs.protocol import get_protocol
+        from bridgelang.envs.snapshot import SnapshotScene, record_snapshot
         from bridgelang.envs.suites import check_suite, tasks
         from bridgelang.runner.instruct import FIRST_FRAME_CAMERA
         from bridgelang.runner.rollout import SETTLE_ACTION
@@ -95,5 +96,7 @@ class LiberoSceneReader:
                         for _ in range(settle.settle_steps):  # let the objects land, as an episode does
                             env.step(SETTLE_ACTION)
                         image = env.observation(task.language, privileged=False).images[FIRST_FRAME_CAMERA]
+                        # a snapshot, not the live view: the episode is planned after the env has moved on
+                        scene = SnapshotScene(record_snapshot(env.scene))
                         yield SourceEpisode(f"{suite}/t{task.task_id:02d}/scene{k:03d}", task.language,
-                                            image=np.asarray(image), scene=env.scene)
+                                            image=np.asarray(image), scene=scene)
