@@ -268,6 +268,26 @@ def _dataset(args) -> int:
     return 0
 
 
+def _train(args) -> int:
+    """Fine-tune the planner on Bridge-CoT records with weighted objects:relations:subgoals loss."""
+    from tqdm import tqdm
+
+    from bridgelang.cot.train import TrainConfig, Trainer, parse_weights
+
+    config = TrainConfig(weights=parse_weights(args.weights), steps=args.steps, lr=args.lr, seed=args.seed,
+                         eval_fraction=args.eval_fraction, save_every=args.save_every, lora=args.lora,
+                         max_new_tokens=args.max_new_tokens)
+    trainer = Trainer(args.model, args.data, args.out, config)
+    with tqdm(total=config.steps, initial=trainer.step, desc="train", unit="step") as bar:
+        summary = trainer.run(progress=bar)
+    curve = " ".join(f"{row['loss']:.3f}" for row in trainer.log[:: max(1, len(trainer.log) // 10)])
+    print(f"{summary['steps']} steps on {summary['train_records']} records in {summary['train_s']} s "
+          f"(resumed: {summary['resumed']}); loss {summary['first_loss']} -> {summary['last_loss']} [{curve}]; "
+          f"held out: {summary['eval']}; model {Path(args.out) / 'final'} (loads as --planner hf "
+          f"--planner-option model_path={Path(args.out) / 'final'})")
+    return 0
+
+
 def _serve_planner(args) -> int:
     from bridgelang.planners import PLANNERS
     from bridgelang.serve.planner import serve
@@ -497,6 +517,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verdicts", help="review: the verdicts.json the review sheet exported")
     _planner_args(p)
     p.set_defaults(func=_dataset)
+    p = sub.add_parser("train", help="fine-tune the planner on Bridge-CoT records (weighted objects:relations:subgoals loss)")
+    p.add_argument("--data", required=True, help="a dataset build's directory (records.jsonl)")
+    p.add_argument("--model", required=True, help="the model to start from: a transformers directory (e.g. Qwen2.5-VL-3B)")
+    p.add_argument("--out", required=True, help="checkpoint/ (resumable), final/ (loads as the hf planner), train_summary.json")
+    p.add_argument("--weights", default="1:1:2", help="token loss weights objects:relations:subgoals (default 1:1:2)")
+    p.add_argument("--steps", type=int, default=100)
+    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--eval-fraction", type=float, default=0.1, help="held-out share of the records (default 0.1)")
+    p.add_argument("--save-every", type=int, default=50)
+    p.add_argument("--max-new-tokens", type=int, default=128, help="generation length of the held-out evaluation")
+    p.add_argument("--lora", action="store_true", help="train LoRA adapters (needs peft), merged into final/")
+    p.set_defaults(func=_train)
     p = sub.add_parser("report", help="write a run's markdown and self-contained HTML report with plots")
     p.add_argument("runs", nargs="+", help="reports/<run-id> (several: their records are reported together)")
     p.add_argument("--out", help="output directory (default: the first run's directory)")

@@ -1,0 +1,84 @@
+"""``bridgelang train`` on the tiny random-weight Qwen2.5-VL (a stand-in model): the weighted
+loss, equal to the plain mean cross-entropy with all weights 1; a few steps in which the loss
+falls; the checkpoint, resumed; the result planning as the ``hf`` planner."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("transformers")
+
+from bridgelang.cot.train import Example, TrainConfig, Trainer, parse_weights, token_weights, weighted_loss  # noqa: E402
+from tests import tiny_qwen  # noqa: E402
+from tests.test_bridge_cot import _build, make_tree  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory) -> Path:
+    return tiny_qwen.build(tmp_path_factory.mktemp("tiny-qwen") / "model")
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("cot")
+    _build(make_tree(root / "bridge", n=12), root / "data")  # a stand-in teacher: 4 kept records
+    return root / "data"
+
+
+def test_weights_follow_the_tags():
+    offsets = [(0, 9), (10, 22), (23, 33), (34, 45), (46, 57), (58, 70)]
+    text = "<objects> bowl:black:1 </objects> <relations> </relations> <subgoals> 1:grasp bowl </subgoals>"
+    assert token_weights(text, offsets, (1, 3, 2))[:2] == [1.0, 1.0] and token_weights(text, [(60, 61)], (1, 3, 2)) == [2.0]
+    assert parse_weights("1:1:2") == (1.0, 1.0, 2.0)
+    with pytest.raises(ValueError, match="objects:relations:subgoals"):
+        parse_weights("1:2")
+
+
+def test_with_every_weight_one_the_loss_is_the_plain_mean_cross_entropy(tiny_model, data):
+    import torch
+    import transformers
+
+    from bridgelang.planners.hf import load_processor
+
+    processor = load_processor(tiny_model)
+    model = transformers.AutoModelForImageTextToText.from_pretrained(tiny_model, dtype=torch.float32).eval()
+    record = json.loads((data / "records.jsonl").read_text().splitlines()[0])
+    eos = processor.tokenizer.convert_tokens_to_ids("<|im_end|>")
+    plain = Example(processor, record, (1, 1, 1), eos)
+    with torch.no_grad():
+        ours = weighted_loss(model, plain)
+        theirs = model(**plain.inputs, labels=plain.labels).loss
+        weighted = weighted_loss(model, Example(processor, record, (1, 1, 2), eos))
+    assert abs(float(ours) - float(theirs)) < 1e-5
+    assert abs(float(weighted) - float(ours)) > 1e-6  # the subgoals' weight changes it
+
+
+def test_a_few_steps_lower_the_loss_save_resume_and_plan_as_hf(tiny_model, data, tmp_path):
+    from bridgelang.planners import PLANNERS
+
+    config = TrainConfig(weights=(1, 1, 2), steps=4, lr=3e-3, eval_fraction=0.0, save_every=2)
+    first = Trainer(tiny_model, data, tmp_path / "run", config).run()
+    assert first["steps"] == 4 and first["last_loss"] < first["first_loss"] and not first["resumed"]
+    assert (tmp_path / "run" / "checkpoint" / "trainer_state.json").exists()
+    more = Trainer(tiny_model, data, tmp_path / "run", TrainConfig(weights=(1, 1, 2), steps=6, lr=3e-3,
+                                                                    eval_fraction=0.0, save_every=2))
+    assert more.resumed and more.step == 4
+    assert more.run()["steps"] == 6 and len(more.log) == 6
+    planner = PLANNERS.build("hf", model_path=str(tmp_path / "run" / "final"), max_new_tokens="8")
+    frame = np.zeros((24, 32, 3), dtype=np.uint8)
+    assert planner.plan(frame, "put the bowl on the plate").raw  # it writes, whatever it writes
+    more.eval_records = more.train_records[:2]  # the held-out evaluation: strict parse rate, clause agreement
+    held = more.evaluate(tmp_path / "run" / "final")
+    assert held["records"] == 2 and 0 <= held["strict_parse"] <= 1 and 0 <= held["clause_agreement"] <= 1
+
+
+def test_bad_options_name_the_value():
+    with pytest.raises(ValueError, match="weights must be three numbers"):
+        TrainConfig(weights=(1, -1, 2))
+    with pytest.raises(ValueError, match="need steps >= 1"):
+        TrainConfig(steps=0)
