@@ -188,6 +188,17 @@ def _build_planner(args):
     return PLANNERS.build(PLANNERS.check(args.planner), **key_values(args.planner_option))
 
 
+def strict_parses(raw: str | None) -> bool:
+    """The paper's format consistency: the strict parser accepts the output as written."""
+    from bridgelang.text.plan import PlanError, parse_strict
+
+    try:
+        parse_strict((raw or "").strip())
+    except PlanError:
+        return False
+    return True
+
+
 def _plan(args) -> int:
     """Plan every (task, init state) of a suite once into the cache; a rerun only fills gaps. The
     first frames are rendered first, then planned together: a planner with ``plan_many``
@@ -225,8 +236,10 @@ def _plan(args) -> int:
         statuses[result.status] = statuses.get(result.status, 0) + 1
     in_flight = getattr(cache.planner, "concurrency", 1)
     rate = f"{cache.calls / wall:.2f} plans/s with {in_flight} in flight" if cache.calls else "nothing to plan"
+    strict = sum(strict_parses(r.raw) for r in results)
     print(f"{cache.calls} planner calls made in {wall:.1f} s ({rate}), {cache.hits} plans already cached; "
-          f"statuses {statuses}; cache {args.cache} ({len(cache)} plans)")
+          f"statuses {statuses}; strict-parseable (format-consistent) {strict}/{len(results)} "
+          f"({strict / max(1, len(results)):.1%}); cache {args.cache} ({len(cache)} plans)")
     cache.close()
     return 0
 
@@ -277,7 +290,16 @@ def _train(args) -> int:
     config = TrainConfig(weights=parse_weights(args.weights), steps=args.steps, lr=args.lr, seed=args.seed,
                          eval_fraction=args.eval_fraction, save_every=args.save_every, lora=args.lora,
                          max_new_tokens=args.max_new_tokens)
-    trainer = Trainer(args.model, args.data, args.out, config)
+    model = args.model
+    if model == "tiny":  # no checkpoint to start from: a random-init one, its tokenizer trained on this data
+        from bridgelang.cot import tiny
+
+        model = Path(args.out) / "init"
+        if not (model / "config.json").exists():
+            size = tiny.TinySize(hidden=args.tiny_hidden, layers=args.tiny_layers, vocab=args.tiny_vocab)
+            tiny.build(model, tiny.data_corpus(args.data), size, seed=args.seed)
+            print(f"built a tiny random-init Qwen2.5-VL (not pretrained) {size} at {model}")
+    trainer = Trainer(model, args.data, args.out, config)
     with tqdm(total=config.steps, initial=trainer.step, desc="train", unit="step") as bar:
         summary = trainer.run(progress=bar)
     curve = " ".join(f"{row['loss']:.3f}" for row in trainer.log[:: max(1, len(trainer.log) // 10)])
@@ -519,7 +541,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_dataset)
     p = sub.add_parser("train", help="fine-tune the planner on Bridge-CoT records (weighted objects:relations:subgoals loss)")
     p.add_argument("--data", required=True, help="a dataset build's directory (records.jsonl)")
-    p.add_argument("--model", required=True, help="the model to start from: a transformers directory (e.g. Qwen2.5-VL-3B)")
+    p.add_argument("--model", required=True, help="the model to start from: a transformers directory (e.g. Qwen2.5-VL-3B), "
+                   "or `tiny`: a random-init Qwen2.5-VL built here, its tokenizer trained on --data (not pretrained)")
+    p.add_argument("--tiny-hidden", type=int, default=128, help="--model tiny: hidden size (default 128)")
+    p.add_argument("--tiny-layers", type=int, default=4, help="--model tiny: decoder layers (default 4)")
+    p.add_argument("--tiny-vocab", type=int, default=2000, help="--model tiny: tokenizer vocabulary (default 2000)")
     p.add_argument("--out", required=True, help="checkpoint/ (resumable), final/ (loads as the hf planner), train_summary.json")
     p.add_argument("--weights", default="1:1:2", help="token loss weights objects:relations:subgoals (default 1:1:2)")
     p.add_argument("--steps", type=int, default=100)

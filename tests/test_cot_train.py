@@ -82,3 +82,33 @@ def test_bad_options_name_the_value():
         TrainConfig(weights=(1, -1, 2))
     with pytest.raises(ValueError, match="need steps >= 1"):
         TrainConfig(steps=0)
+    from bridgelang.cot.tiny import TinySize
+
+    with pytest.raises(ValueError, match="multiple of 8"):
+        TinySize(hidden=100, heads=4)
+
+
+def test_rotary_sections_split_half_the_head_in_qwens_proportions():
+    from bridgelang.cot.tiny import mrope_section
+
+    assert mrope_section(128) == [16, 24, 24]  # Qwen2.5-VL's own
+    for head_dim in (16, 32, 64):
+        assert sum(mrope_section(head_dim)) == head_dim // 2 and min(mrope_section(head_dim)) > 0
+
+
+def test_train_from_tiny_builds_a_tokenizer_of_the_data_and_trains(data, tmp_path, capsys):
+    """``bridgelang train --model tiny``: a random-init model (labelled so) whose tokenizer knows
+    the data's words, so a plan is a short sequence."""
+    from bridgelang.cli import main
+    from bridgelang.planners.hf import load_processor
+
+    out = tmp_path / "run"
+    assert main(["train", "--data", str(data), "--model", "tiny", "--out", str(out), "--steps", "3", "--lr", "3e-3",
+                 "--eval-fraction", "0", "--tiny-hidden", "32", "--tiny-layers", "1", "--tiny-vocab", "400"]) == 0
+    said = capsys.readouterr().out
+    assert "tiny random-init Qwen2.5-VL (not pretrained)" in said and "3 steps" in said
+    assert json.loads((out / "init" / "TINY.json").read_text())["size"]["hidden"] == 32
+    tok = load_processor(out / "final").tokenizer
+    text = json.loads((data / "records.jsonl").read_text().splitlines()[0])["text"]
+    generic = tiny_qwen.tiny.build_tokenizer(["unrelated words only"] * 5, 400)
+    assert len(tok(text)["input_ids"]) < len(generic(text)["input_ids"]) / 2

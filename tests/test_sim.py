@@ -206,3 +206,34 @@ def test_cameras_render_the_first_frame_then_stop_until_the_next_reset():
         env.step([0, 0, 0, 0, 0, 0, -1])
         again = env.observation("t", privileged=False).images["agentview"]
         assert np.array_equal(again, first["agentview"])  # the same seeded reset: the same scene, pixel for pixel
+
+
+
+def test_settling_with_the_cameras_off_then_rendering_once_leaves_the_same_scene():
+    """The Bridge-CoT LIBERO reader settles its sampled scenes with the cameras off and renders
+    once: the same simulator state, and the same picture but for the last physics substep a
+    step's frame lags behind (a few pixels at the gripper)."""
+    from bridgelang.core.case import scene_seed
+    from bridgelang.envs.libero_env import LiberoEnv
+    from bridgelang.envs.protocol import get_protocol
+    from bridgelang.envs.suites import get_task
+    from bridgelang.runner.instruct import FIRST_FRAME_CAMERA
+    from bridgelang.runner.rollout import SETTLE_ACTION
+
+    protocol = get_protocol("openvla")
+    task = get_task("libero_goal", 3)
+    seen = []
+    with LiberoEnv(task, cameras=True, camera_size=128) as env:
+        for once in (False, True):
+            env.reset(2, scene_seed("libero_goal", 3, 2, 7))
+            env.set_cameras(not once)
+            for _ in range(protocol.settle_steps):
+                env.step(SETTLE_ACTION)
+            if once:
+                env.render_now()
+            seen.append((env.observation(task.language, privileged=False).images[FIRST_FRAME_CAMERA].astype(int),
+                         env.state_digest()))
+    (every, every_state), (single, single_state) = seen
+    assert every_state == single_state
+    assert every.shape == single.shape == (128, 128, 3)
+    assert (every != single).any(axis=-1).mean() < 0.01

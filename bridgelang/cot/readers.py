@@ -93,8 +93,10 @@ class LiberoSceneReader:
                 with LiberoEnv(task, cameras=True, camera_size=self.camera_size) as env:
                     for k in range(self.scenes):
                         env.reset_sampled(demo_seed(suite, task.task_id, k, self.seed))
+                        env.set_cameras(False)  # only the settled frame is wanted
                         for _ in range(settle.settle_steps):  # let the objects land, as an episode does
                             env.step(SETTLE_ACTION)
+                        env.render_now()
                         image = env.observation(task.language, privileged=False).images[FIRST_FRAME_CAMERA]
                         # a snapshot, not the live view: the episode is planned after the env has moved on
                         scene = SnapshotScene(record_snapshot(env.scene))

@@ -108,6 +108,18 @@ class LiberoEnv:
             self._env.env.modify_observable(f"{name}_image", "enabled", on)
         self._rendering = on
 
+    def render_now(self) -> None:
+        """Render the cameras once into the current observation and keep rendering. Settling with
+        the cameras off and then this is ten times faster and leaves the same simulator state
+        (rendering never touches the physics); the frame is the current one, while a step's frame
+        lags the last physics substep (~0.1% of pixels differ, at the moving gripper). Good for
+        fresh training scenes; an episode's first frame, which plans are cached by, renders every step."""
+        if not self.cameras:
+            raise RuntimeError("this env was made without cameras: nothing to render")
+        self.set_cameras(True)
+        fresh = self._env.env._get_observations(force_update=True)
+        self._raw = {**self._raw, **{f"{n}_image": fresh[f"{n}_image"] for n in self.camera_names}}
+
     def step(self, action) -> None:
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (7,) or not np.all(np.isfinite(action)):
