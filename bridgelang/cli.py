@@ -199,6 +199,26 @@ def strict_parses(raw: str | None) -> bool:
     return True
 
 
+def _frame_path(where: Path, key: str) -> Path:
+    import hashlib
+
+    return where / (hashlib.sha256(key.encode()).hexdigest()[:24] + ".npy")
+
+
+def _kept_frame(where: Path, key: str):
+    import numpy as np
+
+    path = _frame_path(where, key)
+    return np.load(path) if path.exists() else None
+
+
+def _keep_frame(where: Path, key: str, image) -> None:
+    import numpy as np
+
+    where.mkdir(parents=True, exist_ok=True)
+    np.save(_frame_path(where, key), np.asarray(image))
+
+
 def _plan(args) -> int:
     """Plan every (task, init state) of a suite once into the cache; a rerun only fills gaps. The
     first frames are rendered first, then planned together: a planner with ``plan_many``
@@ -220,12 +240,22 @@ def _plan(args) -> int:
     from bridgelang.envs.libero_env import LiberoEnv
 
     items = []
+    keep = Path(args.frames) if args.frames and info.needs_image and not info.privileged else None
     with tqdm(total=len(tasks(suite)) * args.episodes, desc=f"first frames {suite}", unit="frame") as bar:
         for task in tasks(suite):
+            keys = [f"{suite}|{task.task_id}|{init}|{args.seed}|{protocol.name}|{args.sim}|{protocol.camera_size}"
+                    for init in range(args.episodes)]
+            kept = [_kept_frame(keep, k) for k in keys] if keep else [None]
+            if all(x is not None for x in kept):  # rendered by an earlier run: the same pixels
+                items += [(image, task.language, None) for image in kept]
+                bar.update(len(kept))
+                continue
             with LiberoEnv(task, cameras=info.needs_image, camera_size=protocol.camera_size, sim=args.sim) as env:
-                for init in range(args.episodes):
+                for init, key in zip(range(args.episodes), keys):
                     reset_and_settle(env, init, scene_seed(suite, task.task_id, init, args.seed), protocol)
                     image, scene = first_frame(env, info, task.language)
+                    if keep:
+                        _keep_frame(keep, key, image)
                     items.append((image, task.language, scene))
                     bar.update(1)
     start = time.perf_counter()
@@ -285,11 +315,11 @@ def _train(args) -> int:
     """Fine-tune the planner on Bridge-CoT records with weighted objects:relations:subgoals loss."""
     from tqdm import tqdm
 
-    from bridgelang.cot.train import TrainConfig, Trainer, parse_weights
+    from bridgelang.cot.train import TrainConfig, Trainer, parse_weights, training_records
 
     config = TrainConfig(weights=parse_weights(args.weights), steps=args.steps, lr=args.lr, seed=args.seed,
                          eval_fraction=args.eval_fraction, save_every=args.save_every, lora=args.lora,
-                         max_new_tokens=args.max_new_tokens)
+                         max_new_tokens=args.max_new_tokens, with_qc_drops=args.with_qc_drops)
     model = args.model
     if model == "tiny":  # no checkpoint to start from: a random-init one, its tokenizer trained on this data
         from bridgelang.cot import tiny
@@ -297,13 +327,13 @@ def _train(args) -> int:
         model = Path(args.out) / "init"
         if not (model / "config.json").exists():
             size = tiny.TinySize(hidden=args.tiny_hidden, layers=args.tiny_layers, vocab=args.tiny_vocab)
-            tiny.build(model, tiny.data_corpus(args.data), size, seed=args.seed)
+            tiny.build(model, tiny.data_corpus(training_records(args.data, args.with_qc_drops)), size, seed=args.seed)
             print(f"built a tiny random-init Qwen2.5-VL (not pretrained) {size} at {model}")
     trainer = Trainer(model, args.data, args.out, config)
     with tqdm(total=config.steps, initial=trainer.step, desc="train", unit="step") as bar:
         summary = trainer.run(progress=bar)
     curve = " ".join(f"{row['loss']:.3f}" for row in trainer.log[:: max(1, len(trainer.log) // 10)])
-    print(f"{summary['steps']} steps on {summary['train_records']} records in {summary['train_s']} s "
+    print(f"{summary['steps']} steps on {summary['train_records']} records ({summary['records_used']}) in {summary['train_s']} s "
           f"(resumed: {summary['resumed']}); loss {summary['first_loss']} -> {summary['last_loss']} [{curve}]; "
           f"held out: {summary['eval']}; model {Path(args.out) / 'final'} (loads as --planner hf "
           f"--planner-option model_path={Path(args.out) / 'final'})")
@@ -466,6 +496,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", required=True)
     p.add_argument("--episodes", type=int, default=50, help="init states 0..N-1 (default 50)")
     p.add_argument("--cache", default="reports/plan_cache.sqlite", help="the bench's plan cache")
+    p.add_argument("--frames", help="keep the rendered first frames here and reuse them: planning the same cases "
+                   "with another image planner renders nothing (not for privileged planners such as scene)")
     p.add_argument("--protocol", default="openvla")
     p.add_argument("--seed", type=int, default=7, help="the cases' seed, which seeds their scenes (default 7)")
     p.add_argument("--sim", default=DEFAULT_SIM, choices=list(SIM_PATHS), help="simulator path, as the bench's --sim")
@@ -555,6 +587,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-every", type=int, default=50)
     p.add_argument("--max-new-tokens", type=int, default=128, help="generation length of the held-out evaluation")
     p.add_argument("--lora", action="store_true", help="train LoRA adapters (needs peft), merged into final/")
+    p.add_argument("--with-qc-drops", action="store_true",
+                   help="also train on the records only QC dropped (the strict parser accepted them)")
     p.set_defaults(func=_train)
     p = sub.add_parser("report", help="write a run's markdown and self-contained HTML report with plots")
     p.add_argument("runs", nargs="+", help="reports/<run-id> (several: their records are reported together)")

@@ -112,3 +112,28 @@ def test_train_from_tiny_builds_a_tokenizer_of_the_data_and_trains(data, tmp_pat
     text = json.loads((data / "records.jsonl").read_text().splitlines()[0])["text"]
     generic = tiny_qwen.tiny.build_tokenizer(["unrelated words only"] * 5, 400)
     assert len(tok(text)["input_ids"]) < len(generic(text)["input_ids"]) / 2
+
+
+def test_qc_drops_join_the_training_set_only_when_asked(tmp_path):
+    from bridgelang.cot.train import training_records
+
+    rows = {"records.jsonl": [{"id": "b", "task": "t", "text": "x"}],
+            "dropped.jsonl": [{"id": "a", "task": "t", "text": "y", "reasons": ["qc:subgoal_names_unlisted_object:box"]},
+                              {"id": "c", "task": "t", "text": "z", "reasons": ["structure:TAG_COUNT"]},
+                              {"id": "d", "task": "t", "text": "w", "reasons": ["qc:x", "structure:BAD_ITEM"]}]}
+    for name, items in rows.items():
+        (tmp_path / name).write_text("".join(json.dumps(r) + "\n" for r in items))
+    assert [r["id"] for r in training_records(tmp_path)] == ["b"]
+    assert [r["id"] for r in training_records(tmp_path, with_qc_drops=True)] == ["a", "b"]
+    (tmp_path / "records.jsonl").write_text("")
+    with pytest.raises(ValueError, match="no kept records"):
+        training_records(tmp_path)
+
+
+def test_the_rate_warms_up_then_decays_to_zero_by_the_step_alone():
+    from bridgelang.cot.train import learning_rate
+
+    config = TrainConfig(steps=100, lr=1e-3)
+    rates = [learning_rate(s, config) for s in range(100)]
+    assert rates[0] < rates[4] == pytest.approx(1e-3) and max(rates) == pytest.approx(1e-3)
+    assert all(a >= b for a, b in zip(rates[4:], rates[5:])) and rates[-1] < 2e-5

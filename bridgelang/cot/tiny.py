@@ -66,13 +66,12 @@ def build_tokenizer(corpus: list[str], vocab_size: int = 600):
     return fast
 
 
-def data_corpus(data: str | Path) -> list[str]:
+def data_corpus(records: list[dict]) -> list[str]:
     """What a tokenizer for a Bridge-CoT build should know: the shared prompt, every task and text."""
     from bridgelang.text.prompt import DEFAULT_PROMPT
 
-    records = [json.loads(x) for x in (Path(data) / "records.jsonl").read_text(encoding="utf-8").splitlines() if x.strip()]
     if not records:
-        raise ValueError(f"{data}: records.jsonl holds no kept records to train a tokenizer on")
+        raise ValueError("no records to train a tokenizer on")
     prompt = [part["text"] for m in DEFAULT_PROMPT.messages(records[0]["task"], with_image=True) for part in m["content"]
               if part.get("type") == "text"]
     return prompt * 10 + [r["task"] for r in records] + [r["text"] for r in records]

@@ -7,7 +7,8 @@ Weights come from the character spans of the tags, mapped onto tokens by the tok
 offsets; tokens outside the three sections weigh 1. With every weight 1 the loss is the plain
 mean cross-entropy over the text's tokens (a test checks it against transformers' own).
 
-Checkpoints (``save_pretrained`` model + processor, optimizer and step) go to ``<out>/checkpoint``
+AdamW with transformers.Trainer's defaults: gradients clipped to norm 1, linear warm-up over
+5% of the steps, then linear decay. Checkpoints (``save_pretrained`` model + processor, optimizer and step) go to ``<out>/checkpoint``
 every ``save_every`` steps and at the end, ``--resume`` continues from one, and ``<out>/final``
 loads back through the ``hf`` planner by path. LoRA (``--lora``) needs ``peft``. A held-out split
 is evaluated at the end: the fraction of generated outputs the strict parser accepts (the paper's
@@ -42,6 +43,7 @@ class TrainConfig:
     save_every: int = 50
     max_new_tokens: int = 128
     lora: bool = False
+    with_qc_drops: bool = False  # also the records only QC dropped (see training_records)
 
     def __post_init__(self):
         if len(self.weights) != 3 or any(not math.isfinite(w) or w < 0 for w in self.weights):
@@ -49,6 +51,19 @@ class TrainConfig:
         if self.steps < 1 or self.lr <= 0 or not 0 <= self.eval_fraction < 1:
             raise ValueError(f"need steps >= 1, lr > 0 and 0 <= eval_fraction < 1, got {self.steps}, {self.lr}, "
                              f"{self.eval_fraction}")
+
+
+MAX_GRAD_NORM = 1.0  # transformers.Trainer's defaults: clipped gradients, warm-up then linear decay
+WARMUP_FRACTION = 0.05
+
+
+def learning_rate(step: int, config: TrainConfig) -> float:
+    """The rate of step ``step`` (0-based): linear warm-up, then linear decay to 0 at the last
+    step. A function of the step alone, so a resumed run continues the same schedule."""
+    warmup = max(1, round(WARMUP_FRACTION * config.steps))
+    if step < warmup:
+        return config.lr * (step + 1) / warmup
+    return config.lr * max(0.0, (config.steps - step) / max(1, config.steps - warmup))
 
 
 def parse_weights(spec: str) -> tuple[float, float, float]:
@@ -89,6 +104,21 @@ def split_records(records: list[dict], fraction: float, seed: int) -> tuple[list
         h = hashlib.sha256(f"{seed}|{r['id']}".encode()).digest()
         return int.from_bytes(h[:4], "big") / 2**32 < fraction
     return [r for r in records if not held(r)], [r for r in records if held(r)]
+
+
+def training_records(data: str | Path, with_qc_drops: bool = False) -> list[dict]:
+    """The build's kept records; with ``with_qc_drops`` also the drops whose every reason is QC's
+    (the strict parser accepted them: a teacher whose subgoals name things by other words than its
+    objects list, say). QC drops whole tasks when a teacher is consistently inconsistent; training
+    on them is the trainer's choice, and its summary says which set it was."""
+    from bridgelang.cot.build import DROPPED, RECORDS, _lines
+
+    records = _lines(Path(data) / RECORDS)
+    if with_qc_drops:
+        records += [r for r in _lines(Path(data) / DROPPED) if r["reasons"] and all(x.startswith("qc:") for x in r["reasons"])]
+    if not records:
+        raise ValueError(f"{data}: {RECORDS} holds no kept records to train on")
+    return sorted(records, key=lambda r: r["id"])
 
 
 class Example:
@@ -136,9 +166,7 @@ class Trainer:
         transformers = _require("transformers")
         self.config, self.out = config, Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
-        records = [json.loads(x) for x in (Path(data) / "records.jsonl").read_text(encoding="utf-8").splitlines() if x.strip()]
-        if not records:
-            raise ValueError(f"{data}: records.jsonl holds no kept records to train on")
+        records = training_records(data, config.with_qc_drops)
         self.train_records, self.eval_records = split_records(records, config.eval_fraction, config.seed)
         self.checkpoint = self.out / "checkpoint"
         self.resumed = (self.checkpoint / "trainer_state.json").exists()
@@ -158,6 +186,8 @@ class Trainer:
         torch.manual_seed(config.seed + self.step)
 
     def run(self, progress=None) -> dict:
+        import torch
+
         examples = [Example(self.processor, r, self.config.weights, self.eos_id) for r in self.train_records]
         order = random.Random(self.config.seed)
         sequence = [i for _ in range(self.config.steps // max(1, len(examples)) + 2)
@@ -169,6 +199,9 @@ class Trainer:
             loss = weighted_loss(self.model, example)
             self.optimizer.zero_grad()
             loss.backward()
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), MAX_GRAD_NORM)
+            for group in self.optimizer.param_groups:
+                group["lr"] = learning_rate(self.step, self.config)
             self.optimizer.step()
             self.step += 1
             value = float(loss.detach())
@@ -183,7 +216,8 @@ class Trainer:
         (self.model.merge_and_unload() if self.config.lora else self.model).save_pretrained(final)
         self.processor.save_pretrained(final)
         summary = {"steps": self.step, "train_records": len(self.train_records), "eval_records": len(self.eval_records),
-                   "weights": list(self.config.weights), "train_s": round(time.perf_counter() - start, 1),
+                   "weights": list(self.config.weights),
+                   "records_used": "kept + QC drops" if self.config.with_qc_drops else "kept", "train_s": round(time.perf_counter() - start, 1),
                    "first_loss": self.log[0]["loss"], "last_loss": self.log[-1]["loss"], "resumed": self.resumed,
                    "eval": self.evaluate(final) if self.eval_records else None}
         (self.out / "train_summary.json").write_text(json.dumps({**summary, "log": self.log}, indent=1) + "\n")
