@@ -84,3 +84,15 @@ def test_two_processes_write_one_store(tmp_path):
     assert len(cache) == 35  # tasks 0..34, the overlap 10..24 stored once
     cache.plan(IMAGE, "task 20")
     assert cache.hits == 1 and cache.calls == 0
+
+
+def test_kept_first_frames_come_back_by_their_case_and_only_by_it(tmp_path):
+    """``bridgelang plan --frames``: a second image planner on the same cases renders nothing."""
+    from bridgelang.cli import _keep_frame, _kept_frame
+
+    frame = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
+    key = "libero_goal|3|0|7|openvla|fast|256"
+    assert _kept_frame(tmp_path, key) is None
+    _keep_frame(tmp_path / "frames", key, frame)
+    assert np.array_equal(_kept_frame(tmp_path / "frames", key), frame)
+    assert _kept_frame(tmp_path / "frames", key.replace("|7|", "|8|")) is None  # another seed: another scene
