@@ -293,15 +293,9 @@ def _dataset(args) -> int:
         return 0
     from tqdm import tqdm
 
-    from bridgelang.cot.readers import BridgeRawReader, LiberoSceneReader
     from bridgelang.planners.cache import PlanCache
 
-    if args.source == "bridge_raw":
-        if not args.root:
-            raise ValueError("--source bridge_raw needs --root, the BridgeData V2 raw directory")
-        reader = BridgeRawReader(args.root, camera=args.camera)
-    else:
-        reader = LiberoSceneReader([x for x in args.suites.split(",") if x], scenes=args.scenes, seed=args.seed)
+    reader = _cot_reader(args)
     teacher = PlanCache(_build_planner(args), Path(args.cache or Path(args.out) / "teacher_cache.sqlite"))
     with tqdm(desc=f"bridge-cot {reader.name}", unit="episode") as bar:
         summary = Builder(reader, teacher, args.out, config).run(progress=bar)
@@ -309,6 +303,27 @@ def _dataset(args) -> int:
           f"dropped {summary['dropped']} {summary['reasons']}; teacher calls {teacher.calls}, cached {teacher.hits}; "
           f"{summary['build_s']} s; card {Path(args.out) / 'README.md'}")
     return 0
+
+
+def _cot_reader(args):
+    """The ``dataset build`` source named by ``--source``."""
+    if args.source == "libero_scenes":
+        from bridgelang.cot.readers import LiberoSceneReader
+
+        return LiberoSceneReader([x for x in args.suites.split(",") if x], scenes=args.scenes, seed=args.seed)
+    if not args.root:
+        raise ValueError(f"--source {args.source} needs --root, the data set's directory")
+    if args.source == "bridge_raw":
+        from bridgelang.cot.readers import BridgeRawReader
+
+        return BridgeRawReader(args.root, camera=args.camera or "images0")
+    if args.source == "rlds":
+        from bridgelang.cot.rlds import RldsReader
+
+        return RldsReader(args.root, split=args.split, image_key=args.image_key, instruction_key=args.instruction_key)
+    from bridgelang.cot.lerobot import LeRobotReader
+
+    return LeRobotReader(args.root, camera=args.camera or "")
 
 
 def _train(args) -> int:
@@ -560,9 +575,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("dataset", help="build Bridge-CoT records with a teacher planner, or summarise their review")
     p.add_argument("action", choices=("build", "review"))
     p.add_argument("--out", required=True, help="the data set's directory (records.jsonl, dropped.jsonl, README.md, review.html)")
-    p.add_argument("--source", default="bridge_raw", choices=("bridge_raw", "libero_scenes"))
-    p.add_argument("--root", help="bridge_raw: the BridgeData V2 raw directory (trajectory folders with images0/, lang.txt)")
-    p.add_argument("--camera", default="images0", help="bridge_raw: which camera's frames (default images0)")
+    p.add_argument("--source", default="bridge_raw", choices=("bridge_raw", "rlds", "lerobot", "libero_scenes"))
+    p.add_argument("--root", help="bridge_raw: the BridgeData V2 raw directory (trajectory folders with images0/, "
+                   "lang.txt); rlds: a TFDS data set's directory (its *.tfrecord-* shards); lerobot: a LeRobot data "
+                   "set's root (meta/info.json)")
+    p.add_argument("--camera", help="bridge_raw: which camera's frames (default images0); lerobot: which image or "
+                   "video feature (default the first)")
+    p.add_argument("--split", default="train", help="rlds: which split's shards (default train)")
+    p.add_argument("--image-key", default="", help="rlds: the image feature (default steps/observation/image_0 "
+                   "or steps/observation/image)")
+    p.add_argument("--instruction-key", default="", help="rlds: the instruction feature (default "
+                   "steps/language_instruction or steps/observation/natural_language_instruction)")
     p.add_argument("--suites", default="libero_spatial,libero_object,libero_goal,libero_10", help="libero_scenes: suites")
     p.add_argument("--scenes", type=int, default=10, help="libero_scenes: sampled scenes per task (default 10)")
     p.add_argument("--seed", type=int, default=0, help="samples each episode's frame and the review sample (default 0)")

@@ -153,12 +153,11 @@ class Builder:
 
     def _frame(self, ep):
         if ep.image is not None:  # rendered: kept beside the records, which point at it
-            from PIL import Image
-
-            path = self.out / "images" / (re.sub(r"[^A-Za-z0-9_.-]+", "_", ep.id) + ".png")
-            path.parent.mkdir(exist_ok=True)
-            Image.fromarray(np.asarray(ep.image, dtype=np.uint8)).save(path)
-            return np.asarray(ep.image), 0, str(path)
+            return np.asarray(ep.image), 0, self._keep(ep.id, ep.image)
+        if ep.stored is not None and len(ep.stored):  # inside the source's files: the picked one kept likewise
+            index = frame_index(ep.id, len(ep.stored), self.config.seed)
+            image = np.asarray(ep.stored[index])
+            return image, index, self._keep(ep.id, image)
         if not ep.frames:
             return None, -1, None
         from PIL import Image
@@ -166,6 +165,14 @@ class Builder:
         index = frame_index(ep.id, len(ep.frames), self.config.seed)
         path = ep.frames[index]
         return np.asarray(Image.open(path).convert("RGB")), index, str(path)
+
+    def _keep(self, episode_id: str, image) -> str:
+        from PIL import Image
+
+        path = self.out / "images" / (re.sub(r"[^A-Za-z0-9_.-]+", "_", episode_id) + ".png")
+        path.parent.mkdir(exist_ok=True)
+        Image.fromarray(np.asarray(image, dtype=np.uint8)).save(path)
+        return str(path)
 
     def summary(self) -> dict:
         kept = _lines(self.out / RECORDS)

@@ -5,8 +5,10 @@
 camera's frames and the instruction. It never opens the ``.pkl`` files (unpickling runs code).
 ``LiberoSceneReader`` renders first frames of freshly sampled LIBERO scenes (LIBERO's own
 placement sampler, seeds of their own namespace: never the evaluation init states), with the
-privileged scene for an oracle teacher such as ``scene``. Other layouts (RLDS/TFDS, LeRobot) fit
-the same ``episodes()`` interface; they are not built here.
+privileged scene for an oracle teacher such as ``scene``. ``RldsReader`` (``rlds.py``) reads
+TFDS/RLDS TFRecords, BridgeData V2's published form, and ``LeRobotReader`` (``lerobot.py``)
+LeRobot data sets (v2.1 and v3.0, images in parquet or in video): their frames stay inside the
+source's files until one is picked.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator, Protocol
+from typing import Iterator, Protocol, Sequence
 
 import numpy as np
 
@@ -29,10 +31,34 @@ class SourceEpisode:
     frames: tuple[Path, ...] = ()  # candidate images on disk, in time order
     image: np.ndarray | None = field(default=None, compare=False)  # an image already in memory (rendered)
     scene: object = field(default=None, compare=False)  # the privileged scene, for an oracle teacher only
+    # frames inside the source's own files (JPEG bytes in a TFRecord, a video): indexing decodes one
+    stored: Sequence | None = field(default=None, compare=False)
 
     @property
     def n_frames(self) -> int:
+        if self.stored is not None:
+            return len(self.stored)
         return len(self.frames) if self.frames else int(self.image is not None)
+
+
+class EncodedFrames:
+    """Encoded images (JPEG, PNG) held in memory; ``[i]`` decodes the i-th to RGB."""
+
+    def __init__(self, blobs: Sequence[bytes], where: str):
+        self.blobs, self.where = blobs, where
+
+    def __len__(self) -> int:
+        return len(self.blobs)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        import io
+
+        from PIL import Image, UnidentifiedImageError
+
+        try:
+            return np.asarray(Image.open(io.BytesIO(self.blobs[i])).convert("RGB"))
+        except (UnidentifiedImageError, OSError) as exc:
+            raise ValueError(f"{self.where}: frame {i} does not decode as an image ({exc})") from exc
 
 
 class EpisodeReader(Protocol):
