@@ -77,6 +77,33 @@ def test_a_few_steps_lower_the_loss_save_resume_and_plan_as_hf(tiny_model, data,
     assert held["records"] == 2 and 0 <= held["strict_parse"] <= 1 and 0 <= held["clause_agreement"] <= 1
 
 
+def test_lora_trains_adapters_only_resumes_and_merges_into_a_planner(tiny_model, data, tmp_path):
+    pytest.importorskip("peft")
+    import torch
+    import transformers
+
+    from bridgelang.planners import PLANNERS
+
+    config = TrainConfig(weights=(1, 1, 2), steps=4, lr=1e-2, eval_fraction=0.0, save_every=2, lora=True)
+    trainer = Trainer(tiny_model, data, tmp_path / "run", config)
+    total = sum(p.numel() for p in trainer.model.parameters())
+    first = trainer.run()
+    assert first["lora"] and 0 < first["trainable_parameters"] < 0.5 * total
+    assert first["last_loss"] < first["first_loss"]
+    assert (tmp_path / "run" / "checkpoint" / "adapter_config.json").exists()  # the adapters, not the model
+    more = Trainer(tiny_model, data, tmp_path / "run", TrainConfig(**{**config.__dict__, "steps": 6}))
+    assert more.resumed and more.step == 4 and more.trainable == first["trainable_parameters"]
+    assert more.run()["steps"] == 6
+    with pytest.raises(ValueError, match="trained with lora=True"):
+        Trainer(tiny_model, data, tmp_path / "run", TrainConfig(**{**config.__dict__, "steps": 8, "lora": False}))
+    final = tmp_path / "run" / "final"
+    merged = transformers.AutoModelForImageTextToText.from_pretrained(final, dtype=torch.float32).state_dict()
+    base = transformers.AutoModelForImageTextToText.from_pretrained(tiny_model, dtype=torch.float32).state_dict()
+    assert merged.keys() == base.keys() and any(not torch.equal(merged[k], base[k]) for k in base)
+    planner = PLANNERS.build("hf", model_path=str(final), max_new_tokens="8")
+    assert planner.plan(np.zeros((24, 32, 3), dtype=np.uint8), "put the bowl on the plate").raw
+
+
 def test_bad_options_name_the_value():
     with pytest.raises(ValueError, match="weights must be three numbers"):
         TrainConfig(weights=(1, -1, 2))

@@ -170,17 +170,26 @@ class Trainer:
         self.train_records, self.eval_records = split_records(records, config.eval_fraction, config.seed)
         self.checkpoint = self.out / "checkpoint"
         self.resumed = (self.checkpoint / "trainer_state.json").exists()
+        state = json.loads((self.checkpoint / "trainer_state.json").read_text()) if self.resumed else None
+        if state is not None and bool(state["config"].get("lora")) != config.lora:
+            raise ValueError(f"{self.checkpoint} was trained with lora={bool(state['config'].get('lora'))}; "
+                             f"resuming it with lora={config.lora} would train another model")
         source = self.checkpoint if self.resumed else Path(model_path)
         self.processor = load_processor(source)
-        self.model = transformers.AutoModelForImageTextToText.from_pretrained(source, dtype=torch.float32)
+        # a LoRA checkpoint holds the adapters only: the base comes from model_path, always
+        base = Path(model_path) if config.lora else source
+        self.model = transformers.AutoModelForImageTextToText.from_pretrained(base, dtype=torch.float32)
         if config.lora:
             peft = _require("peft", extra="train")
-            self.model = peft.get_peft_model(self.model, peft.LoraConfig(r=8, lora_alpha=16, target_modules="all-linear"))
+            if self.resumed:
+                self.model = peft.PeftModel.from_pretrained(self.model, self.checkpoint, is_trainable=True)
+            else:
+                self.model = peft.get_peft_model(self.model, peft.LoraConfig(r=8, lora_alpha=16, target_modules="all-linear"))
+        self.trainable = sum(p.numel() for p in self.model.parameters() if p.requires_grad)
         self.eos_id = self.processor.tokenizer.convert_tokens_to_ids("<|im_end|>")
         self.optimizer = torch.optim.AdamW([p for p in self.model.parameters() if p.requires_grad], lr=config.lr)
         self.step, self.log = 0, []
-        if self.resumed:
-            state = json.loads((self.checkpoint / "trainer_state.json").read_text())
+        if state is not None:
             self.step, self.log = state["step"], state["log"]
             self.optimizer.load_state_dict(torch.load(self.checkpoint / "optimizer.pt"))
         torch.manual_seed(config.seed + self.step)
@@ -216,7 +225,8 @@ class Trainer:
         (self.model.merge_and_unload() if self.config.lora else self.model).save_pretrained(final)
         self.processor.save_pretrained(final)
         summary = {"steps": self.step, "train_records": len(self.train_records), "eval_records": len(self.eval_records),
-                   "weights": list(self.config.weights),
+                   "weights": list(self.config.weights), "lora": self.config.lora,
+                   "trainable_parameters": self.trainable,
                    "records_used": "kept + QC drops" if self.config.with_qc_drops else "kept", "train_s": round(time.perf_counter() - start, 1),
                    "first_loss": self.log[0]["loss"], "last_loss": self.log[-1]["loss"], "resumed": self.resumed,
                    "eval": self.evaluate(final) if self.eval_records else None}
