@@ -280,6 +280,13 @@ def _dataset(args) -> int:
     from bridgelang.cot.build import BuildConfig, Builder, review_sample
 
     config = BuildConfig(seed=args.seed, review_fraction=args.review_fraction)
+    if args.action == "recheck":
+        from bridgelang.cot.build import recheck
+
+        summary = recheck(args.out, config)
+        print(f"{summary['episodes']} episodes re-checked: kept {summary['kept']}, dropped {summary['dropped']} "
+              f"{summary['reasons']}; moved {summary['moved']}; card {Path(args.out) / 'README.md'}")
+        return 0
     if args.action == "review":
         from bridgelang.cot.review import summarise
 
@@ -572,8 +579,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--replace", action="store_true",
                    help="delete the baselines this one supersedes (same name, another config hash)")
     q.set_defaults(func=_baseline_update)
-    p = sub.add_parser("dataset", help="build Bridge-CoT records with a teacher planner, or summarise their review")
-    p.add_argument("action", choices=("build", "review"))
+    p = sub.add_parser("dataset", help="build Bridge-CoT records with a teacher planner, re-apply the checks to a build (recheck), or summarise its review")
+    p.add_argument("action", choices=("build", "review", "recheck"))
     p.add_argument("--out", required=True, help="the data set's directory (records.jsonl, dropped.jsonl, README.md, review.html)")
     p.add_argument("--source", default="bridge_raw", choices=("bridge_raw", "rlds", "lerobot", "libero_scenes"))
     p.add_argument("--root", help="bridge_raw: the BridgeData V2 raw directory (trajectory folders with images0/, "

@@ -140,6 +140,23 @@ def test_checks_name_each_reason():
         ["qc:subgoal_names_unlisted_object:drawer_of_stove"]
 
 
+@pytest.mark.parametrize("name, named", [
+    ("table_center", True),  # the table is the workspace, never listed
+    ("left_plate", True), ("right_plate", True),  # one of the two plates, told apart by side
+    ("cream_cheese_box", True), ("cookie_box", True),  # by its package (cookie: the listed cookies)
+    ("moka_pots", True),  # the plural of the listed moka_pot (2 of them)
+    ("yellow_and_white_mug", True),  # the listed white_yellow_mug, its words in another order
+    ("white_mug", False),  # another colour word is another thing: listed are porcelain_mug, white_yellow_mug
+    ("ketchup_bottle", False), ("left_bowl", False), ("sponge_blue", False),  # nothing of the sort listed
+])
+def test_qc_accepts_other_wordings_of_a_listed_name_and_nothing_else(name, named):
+    text = ("<objects> cookies:plain:1 cream_cheese:plain:1 moka_pot:plain:2 plate:plain:2 porcelain_mug:plain:1 "
+            "white_yellow_mug:white:1 </objects> <relations> </relations> <subgoals> 1:grasp plate 2:place "
+            f"{name} on plate </subgoals>")
+    reasons = check("t", result_from_text(text, planner_id="t", config_hash="h", latency_s=0))[0]
+    assert reasons == ([] if named else [f"qc:subgoal_names_unlisted_object:{name}"])
+
+
 _CHILD = """
 import sys
 sys.path.insert(0, {root!r})
@@ -199,3 +216,28 @@ def test_a_teacher_served_over_loopback_its_nonsense_dropped_and_counted(tmp_pat
     assert summary["episodes"] == 6 and summary["kept"] == 0
     assert sum(summary["reasons"].values()) == 6 and summary["reasons"].get("empty_instruction") == 1
     assert all(r.startswith(("degenerate:", "structure:", "empty_instruction")) for r in summary["reasons"])
+
+
+def test_recheck_applies_the_current_checks_to_a_finished_build_without_the_teacher(tmp_path, capsys, monkeypatch):
+    from bridgelang.cli import main
+    from bridgelang.cot import build
+
+    tree, out = make_tree(tmp_path / "bridge"), tmp_path / "cot"
+    _build(tree, out)  # 4 kept; sponge_blue dropped by QC 3 times, and other drops
+    monkeypatch.setattr(build, "PACKAGING", build.PACKAGING + ("blue",))  # a QC that now accepts sponge_blue ...
+    monkeypatch.setattr(build, "listed_forms", lambda plan: {o.name for o in plan.objects} | {"sponge"})  # ... as a sponge
+    assert main(["dataset", "recheck", "--out", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert "kept 7" in said and "'dropped -> kept': 3" in said and "'kept -> kept': 4" in said
+    kept = [json.loads(x) for x in (out / "records.jsonl").read_text().splitlines()]
+    dropped = [json.loads(x) for x in (out / "dropped.jsonl").read_text().splitlines()]
+    assert len(kept) == 7 and all(r["checks"]["qc"] == "ok" and "reasons" not in r for r in kept)
+    assert sorted(r["reasons"][0] for r in dropped) == sorted(  # the others' reasons are untouched
+        ["structure:TAG_COUNT"] * 4 + ["degenerate:no_plan"] * 2 + ["empty_instruction"])
+    card = (out / "README.md").read_text()
+    assert "- kept: 7" in card and card.count("Source: `bridge_raw`") == 1 and "re-applied by `dataset recheck`" in card
+    monkeypatch.undo()  # the QC as it is: the three go back, and rechecking twice changes nothing more
+    main(["dataset", "recheck", "--out", str(out)])
+    main(["dataset", "recheck", "--out", str(out)])
+    assert "kept 4" in capsys.readouterr().out.splitlines()[-1]
+    assert (out / "README.md").read_text().count("re-applied") == 1

@@ -9,7 +9,8 @@ the plan cache; then
 - **structure**: the strict parser (``parse_strict``: tags once each and in order, item
   signatures, numbering, known verbs), each failure dropped with its code;
 - **QC**: regexes of action-vocabulary consistency: every object a subgoal acts on, and every
-  relation's two ends, are listed in ``<objects>``.
+  relation's two ends, are listed in ``<objects>`` (``names_listed`` says which other wordings
+  of a listed name count: side, package, number, word order; never another colour).
 
 Empty instructions, teacher errors and degenerate output are dropped with their reason too, and
 the card counts every reason. Records are appended to ``records.jsonl`` and drops to
@@ -33,6 +34,7 @@ from bridgelang.planners.cache import PlanCache
 from bridgelang.text.plan import Plan, PlanError, parse_strict
 
 RECORDS, DROPPED, CARD, SHEET = "records.jsonl", "dropped.jsonl", "README.md", "review.html"
+RECHECKED = " Checks re-applied by `dataset recheck`."
 BATCH = 32  # episodes planned together: the teacher's plan_many keeps its concurrency busy
 _NAME = re.compile(r"[a-z0-9_]+(?:-[a-z0-9_]+)*")
 
@@ -54,9 +56,10 @@ def frame_index(episode_id: str, n_frames: int, seed: int) -> int:
 
 
 def qc_reasons(plan: Plan) -> list[str]:
-    """Action-vocabulary consistency beyond the strict grammar."""
-    # "black_bowl" names the listed "akita_black_bowl": a name's trailing words name it too
-    listed = {"_".join(o.name.split("_")[i:]) for o in plan.objects for i in range(len(o.name.split("_")))}
+    """Action-vocabulary consistency beyond the strict grammar: every name a subgoal uses, and
+    every relation's two ends, name a listed object (or a part of one, or the table)."""
+    listed = listed_forms(plan)
+    sets = {frozenset(f.split("_")) for f in listed}
     out = []
     for r in plan.relations:
         for end in (r.subject, r.target):
@@ -64,11 +67,51 @@ def qc_reasons(plan: Plan) -> list[str]:
                 out.append(f"qc:relation_names_unlisted_object:{end}")
     for s in plan.subgoals:
         named = [w for w in s.text.split()[1:] if "_" in w and _NAME.fullmatch(w)]  # names, not words
-        out += [f"qc:subgoal_names_unlisted_object:{w}" for w in named if w not in listed and not _part(w, listed)]
+        out += [f"qc:subgoal_names_unlisted_object:{w}" for w in named if not names_listed(w, listed, sets)]
     return sorted(set(out))
 
 
 PARTS = ("drawer", "door", "compartment", "knob", "handle", "lid", "shelf", "burner")
+# how a subgoal may name one listed thing in other words; a colour or material word is not among
+# them: "white_mug" against a listed porcelain_mug and white_yellow_mug is a real inconsistency
+SIDES = ("left", "right", "front", "back", "near", "far", "first", "second", "other", "top", "bottom", "middle")
+PACKAGING = ("box", "bottle", "can", "carton", "jar", "packet", "bag")
+
+
+def _forms(name: str) -> set[str]:
+    """A name and its other spellings of the same thing: without "and", and in the singular."""
+    words = [w for w in name.split("_") if w != "and"] or [name]
+    forms = {"_".join(words)}
+    if len(words[-1]) > 3 and words[-1].endswith("s") and not words[-1].endswith("ss"):
+        forms.add("_".join(words[:-1] + [words[-1][:-1]]))
+    return forms
+
+
+def listed_forms(plan: Plan) -> set[str]:
+    """The listed objects as a subgoal may name them: "black_bowl" names the listed
+    "akita_black_bowl" (a name's trailing words name it too), "cookie" names "cookies"."""
+    listed = set()
+    for o in plan.objects:
+        words = o.name.split("_")
+        for i in range(len(words)):
+            listed |= {"_".join(words[i:])} | _forms("_".join(words[i:]))
+    return listed
+
+
+def names_listed(name: str, listed: set[str], sets: set[frozenset]) -> bool:
+    """Whether ``name`` names a listed object: as listed; a part of one (``top_drawer``,
+    ``middle_drawer_of_cabinet``); the table, which is the workspace and never listed
+    (``table_center``); one of several told apart by side (``left_plate``); by its package
+    (``cream_cheese_box``); in the plural (``moka_pots``); with its words in another order
+    (``yellow_and_white_mug`` for ``white_yellow_mug``)."""
+    words = name.split("_")
+    if words[0] == "table" or _part(name, listed):
+        return True
+    while len(words) > 1 and words[0] in SIDES:
+        words = words[1:]
+    if len(words) > 1 and words[-1] in PACKAGING:
+        words = words[:-1]
+    return any(f in listed or frozenset(f.split("_")) in sets for f in _forms("_".join(words)) | {name})
 
 
 def _part(name: str, listed: set[str]) -> bool:
@@ -175,8 +218,12 @@ class Builder:
         return str(path)
 
     def summary(self) -> dict:
-        kept = _lines(self.out / RECORDS)
-        dropped = _lines(self.out / DROPPED)
+        return self.summary_of(self.out)
+
+    @staticmethod
+    def summary_of(out: Path) -> dict:
+        kept = _lines(out / RECORDS)
+        dropped = _lines(out / DROPPED)
         reasons = Counter(r for row in dropped for r in row["reasons"][:1])  # the first reason decides
         return {"episodes": len(kept) + len(dropped), "kept": len(kept), "dropped": len(dropped),
                 "reasons": dict(reasons.most_common())}
@@ -203,10 +250,47 @@ def review_sample(out: Path, config: BuildConfig) -> list[dict]:
     return sorted(random.Random(config.seed).sample(kept, k), key=lambda r: r["id"])
 
 
+def recheck(out: str | Path, config: BuildConfig = BuildConfig()) -> dict:
+    """The checks applied again to a finished build's texts, as they stand now: every kept record
+    and every structure or QC drop is parsed and QC'd afresh and lands in ``records.jsonl`` or
+    ``dropped.jsonl`` accordingly; nothing is planned again. Drops for other reasons (empty
+    instruction, teacher error, degenerate output) stay as they were. Returns the summary with
+    ``moved``: how many went each way."""
+    out = Path(out)
+    kept, dropped, moved = [], [], Counter()
+    for row in _lines(out / RECORDS) + _lines(out / DROPPED):
+        before = row.get("reasons", [])
+        if before and not before[0].startswith(("structure:", "qc:")):
+            dropped.append(row)
+            continue
+        try:
+            reasons = qc_reasons(parse_strict(row["text"].strip()))
+        except PlanError as exc:
+            reasons = [f"structure:{exc.code}"]
+        base = {k: v for k, v in row.items() if k not in ("reasons", "checks")}
+        (dropped if reasons else kept).append({**base, "reasons": reasons} if reasons else
+                                              {**base, "checks": {"structure": "strict", "qc": "ok"}})
+        moved[f"{'dropped' if before else 'kept'} -> {'dropped' if reasons else 'kept'}"] += 1
+    for name, rows in ((RECORDS, kept), (DROPPED, dropped)):
+        tmp = out / (name + ".tmp")
+        tmp.write_text("".join(json.dumps(r) + "\n" for r in rows), encoding="utf-8")
+        tmp.replace(out / name)  # whole or not at all: a kill leaves the old files
+    summary = {**Builder.summary_of(out), "moved": dict(sorted(moved.items()))}
+    card = (out / CARD).read_text(encoding="utf-8").splitlines() if (out / CARD).exists() else []
+    line = next((x for x in card if x.startswith("Source:")), "Source: (unknown: no card).")
+    source = line.split(" Records:")[0].replace(RECHECKED, "").rstrip()
+    _write_card(out, summary, f"{source}{RECHECKED}")
+    write_sheet(out, config)
+    return summary
+
+
 def write_card(out: Path, summary: dict, source: str, teacher) -> None:
+    _write_card(out, summary, f"Source: `{source}`. Teacher: `{teacher.info.name}` (config `{teacher.config_hash}`).")
+
+
+def _write_card(out: Path, summary: dict, header: str) -> None:
     lines = ["# Bridge-CoT build", "",
-             f"Source: `{source}`. Teacher: `{teacher.info.name}` (config `{teacher.config_hash}`). "
-             f"Records: `{RECORDS}` (kept), `{DROPPED}` (dropped, with reasons); review sheet: `{SHEET}`.", "",
+             f"{header} Records: `{RECORDS}` (kept), `{DROPPED}` (dropped, with reasons); review sheet: `{SHEET}`.", "",
              f"- episodes: {summary['episodes']}", f"- kept: {summary['kept']}", f"- dropped: {summary['dropped']}", "",
              "| reason | episodes |", "|---|---:|"]
     lines += [f"| {reason} | {n} |" for reason, n in summary["reasons"].items()] or ["| (none) | 0 |"]
