@@ -78,6 +78,12 @@ def test_the_data_set_is_lerobot_shaped_and_pandas_reads_it(tmp_path):
     assert [e["length"] for e in episodes] == [3, 4] and episodes[1]["token_names"] == ["plate", "bowl"]
     info = json.loads((tmp_path / "d" / "meta" / "info.json").read_text())
     assert info["total_frames"] == 7 and info["features"]["action"]["shape"] == [7]
+    # LeRobot v2.1's own fields (its v2.1 -> v3.0 converter reads them), and per-episode statistics
+    assert (info["total_chunks"], info["total_videos"], info["splits"], info["video_path"]) == (1, 0, {"train": "0:2"}, None)
+    stats = [json.loads(x) for x in (tmp_path / "d" / "meta" / "episodes_stats.jsonl").read_text().splitlines()]
+    assert [s["episode_index"] for s in stats] == [0, 1] and stats[1]["stats"]["action"]["count"] == [4]
+    assert stats[1]["stats"]["action"]["mean"] == [1.0] * 7 and stats[0]["stats"]["observation.state"]["max"] == [2.0] * STATE_DIM
+    assert set(stats[0]["stats"]) == set(frames.columns)
     with pytest.raises(FileExistsError):
         DatasetWriter(tmp_path / "d")
 

@@ -4,6 +4,7 @@
     DIR/meta/tasks.jsonl        {"task_index", "task"}: the instruction as given
     DIR/meta/episodes.jsonl     one line per kept episode: index, task, suite, task id, length,
                                 scene seed, noise, token names, the sampled initial MuJoCo state
+    DIR/meta/episodes_stats.jsonl   per episode, each column's min, max, mean, std and count
     DIR/meta/collection.json    what was played and kept, per task, and the seconds it took
     DIR/data/chunk-000/episode_000000.parquet   one row per frame
 
@@ -60,8 +61,9 @@ class Episode:
 def info(n_episodes: int, n_frames: int, n_tasks: int) -> dict:
     return {
         "format": FORMAT, "codebase_version": "v2.1", "fps": FPS, "robot_type": "panda (LIBERO, OSC_POSE)",
-        "total_episodes": n_episodes, "total_frames": n_frames, "total_tasks": n_tasks, "chunks_size": CHUNK_SIZE,
-        "data_path": "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
+        "total_episodes": n_episodes, "total_frames": n_frames, "total_tasks": n_tasks, "total_videos": 0,
+        "total_chunks": -(-n_episodes // CHUNK_SIZE), "chunks_size": CHUNK_SIZE, "splits": {"train": f"0:{n_episodes}"},
+        "data_path": "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet", "video_path": None,
         "features": {
             "observation.state": {"dtype": "float32", "shape": [STATE_DIM],
                                   "names": ["eef_x", "eef_y", "eef_z", "r00", "r10", "r20", "r01", "r11", "r21",
@@ -77,6 +79,17 @@ def info(n_episodes: int, n_frames: int, n_tasks: int) -> dict:
             "task_index": {"dtype": "int64", "shape": [1]}, "next.done": {"dtype": "bool", "shape": [1]},
         },
     }
+
+
+def episode_stats(frame) -> dict:
+    """LeRobot v2.1's per-episode statistics of every column: min, max, mean, std per dimension,
+    and the frame count (what its v2.1 -> v3.0 converter and its normalisation read)."""
+    out = {}
+    for column in frame.columns:
+        x = np.stack(frame[column].to_numpy()).astype(np.float64).reshape(len(frame), -1)
+        out[column] = {"min": x.min(0).tolist(), "max": x.max(0).tolist(), "mean": x.mean(0).tolist(),
+                       "std": x.std(0).tolist(), "count": [len(frame)]}
+    return out
 
 
 class DatasetWriter:
@@ -110,6 +123,8 @@ class DatasetWriter:
                 "initial_state": [float(x) for x in ep.initial_state]}
         with open(self.root / "meta" / "episodes.jsonl", "a") as fh:
             fh.write(json.dumps(meta) + "\n")
+        with open(self.root / "meta" / "episodes_stats.jsonl", "a") as fh:
+            fh.write(json.dumps({"episode_index": index, "stats": episode_stats(frame)}) + "\n")
         self.n_episodes, self.n_frames = index + 1, self.n_frames + n
 
     def close(self, collection: dict) -> None:
