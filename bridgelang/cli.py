@@ -327,7 +327,8 @@ def _cot_reader(args):
     if args.source == "rlds":
         from bridgelang.cot.rlds import RldsReader
 
-        return RldsReader(args.root, split=args.split, image_key=args.image_key, instruction_key=args.instruction_key)
+        image_key = args.image_key or (f"steps/observation/{args.camera}" if args.camera else "")
+        return RldsReader(args.root, split=args.split, image_key=image_key, instruction_key=args.instruction_key)
     from bridgelang.cot.lerobot import LeRobotReader
 
     return LeRobotReader(args.root, camera=args.camera or "")
@@ -586,8 +587,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--root", help="bridge_raw: the BridgeData V2 raw directory (trajectory folders with images0/, "
                    "lang.txt); rlds: a TFDS data set's directory (its *.tfrecord-* shards); lerobot: a LeRobot data "
                    "set's root (meta/info.json)")
-    p.add_argument("--camera", help="bridge_raw: which camera's frames (default images0); lerobot: which image or "
-                   "video feature (default the first)")
+    p.add_argument("--camera", help="bridge_raw: which camera's frames (default images0); rlds: which "
+                   "steps/observation/ image (image_1 -> steps/observation/image_1); lerobot: which image or video "
+                   "feature (default the first)")
     p.add_argument("--split", default="train", help="rlds: which split's shards (default train)")
     p.add_argument("--image-key", default="", help="rlds: the image feature (default steps/observation/image_0 "
                    "or steps/observation/image)")

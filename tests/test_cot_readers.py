@@ -68,6 +68,12 @@ def test_the_rlds_reader_reads_what_tensorflow_reads():
             assert np.abs(mean_rgb(ep.stored[k]) - want).max() <= 1.5
 
 
+def test_another_rlds_camera_is_chosen_by_name():
+    first = next(reader("--source", "rlds", "--root", str(RLDS), "--camera", "image_1").episodes())
+    assert np.abs(mean_rgb(first.stored[0]) - mean_rgb(next(reader("--source", "rlds", "--root", str(RLDS))
+                                                              .episodes()).stored[0])).max() > 50  # image_1's blue
+
+
 def test_only_the_features_asked_for_are_decoded():
     payload = next(records(next(RLDS.rglob("*.tfrecord*"))))
     feats = example_features(payload, wanted={"steps/action", "steps/is_first"})
