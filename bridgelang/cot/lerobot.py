@@ -114,9 +114,8 @@ class LeRobotReader:
             loc = {"episode_chunk": index // int(self.info.get("chunks_size", 1000)), "episode_index": index}
         if self.video:
             return self._video(row, index, loc, where)
-        table = self._data(self.root / self.info["data_path"].format(**loc))
-        mask = np.asarray(table.column("episode_index").to_numpy()) == index
-        cells = [c for c, m in zip(table.column(self.camera).to_pylist(), mask) if m]
+        table, episode_of_row = self._data(self.root / self.info["data_path"].format(**loc))
+        cells = table.take(np.flatnonzero(episode_of_row == index)).column(self.camera).to_pylist()
         blobs = [c["bytes"] if isinstance(c, dict) else c for c in cells]
         if any(b is None for b in blobs):
             raise ValueError(f"{where}: {self.camera!r} holds image paths, not bytes; only embedded images are read")
@@ -132,12 +131,14 @@ class LeRobotReader:
         return VideoFrames(path, [start + k / self.fps for k in range(int(row["length"]))], self.fps, where)
 
     def _data(self, path: Path):
-        """The camera's column (and episode_index) of one data file; the last one read is kept,
-        since v3.0 files hold many consecutive episodes."""
+        """(the camera's column and episode_index of one data file, each row's episode index):
+        the last file read is kept, since v3.0 files hold many consecutive episodes, and only an
+        episode's own rows are ever turned into Python objects."""
         import pyarrow.parquet as pq
 
         if self._table[0] != path:
             if not path.is_file():
                 raise FileNotFoundError(f"lerobot: no data file {str(path)!r}")
-            self._table = (path, pq.read_table(path, columns=[self.camera, "episode_index"]))
+            table = pq.read_table(path, columns=[self.camera, "episode_index"])
+            self._table = (path, (table, table.column("episode_index").to_numpy()))
         return self._table[1]
