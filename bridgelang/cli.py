@@ -270,8 +270,28 @@ def _plan(args) -> int:
     print(f"{cache.calls} planner calls made in {wall:.1f} s ({rate}), {cache.hits} plans already cached; "
           f"statuses {statuses}; strict-parseable (format-consistent) {strict}/{len(results)} "
           f"({strict / max(1, len(results)):.1%}); cache {args.cache} ({len(cache)} plans)")
+    if args.agree_with:
+        cases = [(task.task_id, init) for task in tasks(suite) for init in range(args.episodes)]
+        same, compared = plan_agreement(results, cases, suite, args.seed, Path(args.agree_with))
+        print(f"cleaned subgoals equal to {args.agree_with}'s on the same case (and strict-parseable): "
+              f"{same}/{compared}")
     cache.close()
     return 0
+
+
+def plan_agreement(results, cases, suite: str, seed: int, run_dir: Path) -> tuple[int, int]:
+    """How many plans, strict-parseable, clean to the subgoals a reference run's ``cleaned``
+    episodes of the same (task, init state, seed) were given; over the cases the run holds."""
+    from bridgelang.runner.store import read_records
+    from bridgelang.text.clean import clean_plan
+
+    reference = {(r.task_id, r.init_state): r.plan_cleaned for r in read_records(run_dir / "episodes.jsonl")
+                 if r.suite == suite and r.mode == "cleaned" and r.seed == seed and r.plan_cleaned is not None}
+    if not reference:
+        raise ValueError(f"--agree-with {run_dir}: no cleaned episodes of {suite} with seed {seed} and a plan")
+    pairs = [(r, reference[c]) for r, c in zip(results, cases) if c in reference]
+    same = sum(strict_parses(r.raw) and r.plan is not None and clean_plan(r.plan) == ref for r, ref in pairs)
+    return same, len(pairs)
 
 
 def _dataset(args) -> int:
@@ -519,6 +539,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", required=True)
     p.add_argument("--episodes", type=int, default=50, help="init states 0..N-1 (default 50)")
     p.add_argument("--cache", default="reports/plan_cache.sqlite", help="the bench's plan cache")
+    p.add_argument("--agree-with", metavar="RUN_DIR", help="a bench run (reports/<run-id>) whose cleaned episodes' "
+                   "plans the new ones are compared with, case by case (e.g. the teacher's)")
     p.add_argument("--frames", help="keep the rendered first frames here and reuse them: planning the same cases "
                    "with another image planner renders nothing (not for privileged planners such as scene)")
     p.add_argument("--protocol", default="openvla")

@@ -96,3 +96,24 @@ def test_kept_first_frames_come_back_by_their_case_and_only_by_it(tmp_path):
     _keep_frame(tmp_path / "frames", key, frame)
     assert np.array_equal(_kept_frame(tmp_path / "frames", key), frame)
     assert _kept_frame(tmp_path / "frames", key.replace("|7|", "|8|")) is None  # another seed: another scene
+
+
+def test_plan_agreement_counts_strict_plans_cleaning_to_the_reference_runs_subgoals(tmp_path):
+    from bridgelang.cli import plan_agreement
+    from bridgelang.planners.result import result_from_text
+    from bridgelang.runner.store import append_record
+    from tests.test_stats_results import record
+
+    run = tmp_path / "teacher-run"
+    for task_id, cleaned in ((0, "grasp bowl; place bowl on plate"), (1, "open drawer")):
+        append_record(run / "episodes.jsonl", record(task_id=task_id, mode="cleaned", plan_cleaned=cleaned))
+        append_record(run / "episodes.jsonl", record(task_id=task_id, mode="none"))
+    append_record(run / "episodes.jsonl", record(task_id=2, mode="cleaned", seed=8, plan_cleaned="open drawer"))
+    tagged = "<objects> bowl:black:1 plate:white:1 </objects> <relations> </relations> <subgoals> {} </subgoals>"
+    results = [result_from_text(text, planner_id="t", config_hash="h", latency_s=0) for text in (
+        tagged.format("1:grasp bowl 2:place bowl on plate"),  # the reference's subgoals
+        "1: open drawer",  # the same subgoals, but not strict-parseable: not counted
+        tagged.format("1:open drawer"))]  # task 2: the reference has it only under another seed
+    assert plan_agreement(results, [(0, 0), (1, 0), (2, 0)], "libero_goal", 7, run) == (1, 2)
+    with pytest.raises(ValueError, match="no cleaned episodes of libero_10 with seed 7"):
+        plan_agreement(results, [(0, 0)], "libero_10", 7, run)
