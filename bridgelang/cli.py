@@ -452,6 +452,32 @@ def _collect_demos(args) -> int:
     return 0
 
 
+def _collect_recovery(args) -> int:
+    from bridgelang.demos.recovery import RecoveryConfig, collect_recovery
+    from bridgelang.envs.suites import check_suite
+
+    suites = [check_suite(s) for s in args.suites.split(",")]
+    cfg = RecoveryConfig(checkpoint=args.checkpoint, scenes=args.scenes, seed=args.demo_seed, replan=args.replan,
+                         sim=args.sim)
+    print(f"recovery demonstrations: {len(suites)} suites x {cfg.scenes} sampled scenes a task; the learned-state "
+          f"policy ({cfg.checkpoint or 'the shipped checkpoint'}) plays, the scripted reference policy takes over "
+          f"and is recorded; {args.workers} workers -> {args.out}", flush=True)
+
+    def progress(suite, task_id, c):
+        print(f"  {suite}-t{task_id:02d}: kept {c['kept']}/{c['played']} (switched at a missed grasp "
+              f"{c['switched_missed_grasp']}, at random {c['switched_random']}; no switch: learner succeeded "
+              f"{c['learner_succeeded']}, let go {c['learner_let_go']}, none {c['no_switch']}; expert failed "
+              f"{c['failed']}, refused {c['refused']}, errors {c['errors']}), {c['frames']} frames, {c['seconds']:.0f} s"
+              + (f"; first error: {c['first_error']}" if c.get("first_error") else ""), flush=True)
+
+    summary = collect_recovery(Path(args.out), suites, cfg, workers=args.workers, progress=progress)
+    t = summary["totals"]
+    print(f"recovery: kept {t['kept']}/{t['played']} scenes ({t['frames']} frames; switched {t['switched_missed_grasp']} "
+          f"at a missed grasp, {t['switched_random']} at random; learner succeeded first {t['learner_succeeded']}, "
+          f"let go first {t['learner_let_go']}) in {summary['seconds']:.0f} s", flush=True)
+    return 0
+
+
 def _train_policy(args) -> int:
     import time
 
@@ -459,18 +485,24 @@ def _train_policy(args) -> int:
     from bridgelang.policies.learned.model import ModelConfig
     from bridgelang.policies.learned.train import TrainConfig, train
 
-    data, out = Path(args.data), Path(args.out) if args.out else DEFAULT
+    roots, out = [Path(d) for d in args.data.split(",")], Path(args.out) if args.out else DEFAULT
+    data = roots[0]
+    for extra in roots[1:]:
+        if not (extra / "meta" / "info.json").exists():
+            raise SystemExit(f"train-policy: {extra} holds no data set (meta/info.json); only the first --data folder "
+                             "is collected when absent")
     collect_s = None
     if not (data / "meta" / "info.json").exists():
         t0 = time.perf_counter()
         _collect(args, data)
         collect_s = time.perf_counter() - t0
     else:
-        print(f"using the demonstrations in {data} (remove the folder to collect them again)")
-    meta = train(data, out, ModelConfig(chunk=args.chunk, d_model=args.d_model, layers=args.layers, ff=2 * args.d_model,
-                                        prev_action=args.prev_action),
-                 TrainConfig(epochs=args.epochs, seed=args.seed,
-                                                                       threads=args.threads, batch=args.batch))
+        print(f"using the demonstrations in {', '.join(map(str, roots))} (remove {data} to collect it again)")
+    meta = train(roots if len(roots) > 1 else data, out,
+                 ModelConfig(chunk=args.chunk, d_model=args.d_model, layers=args.layers, ff=2 * args.d_model,
+                             prev_action=args.prev_action),
+                 TrainConfig(epochs=args.epochs, seed=args.seed, threads=args.threads, batch=args.batch, lr=args.lr),
+                 init=Path(args.init) if args.init else None)
     size = (out / WEIGHTS).stat().st_size
     print(f"train-policy: data collection {'%.0f s' % collect_s if collect_s is not None else 'skipped (reused)'}, "
           f"training {meta['train_seconds']:.0f} s, checkpoint {out} ({size / 1e6:.2f} MB, {meta['parameters']:,} "
@@ -575,9 +607,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="data/demos", help="the data set folder (default data/demos)")
     _demo_args(p)
     p.set_defaults(func=_collect_demos)
+    p = sub.add_parser("collect-recovery", help="recovery demonstrations: the learned-state policy plays freshly "
+                                                "sampled scenes and the scripted reference policy takes over")
+    p.add_argument("--out", default="data/recovery", help="the data set folder (default data/recovery)")
+    p.add_argument("--checkpoint", default="", help="the learner (default: the shipped checkpoint)")
+    p.add_argument("--replan", type=int, default=6, help="the learner's replan, as evaluated (default 6)")
+    p.add_argument("--suites", default="libero_spatial,libero_object,libero_goal,libero_10")
+    p.add_argument("--scenes", type=int, default=20, help="sampled scenes per task (default 20)")
+    p.add_argument("--demo-seed", type=int, default=0, help="seeds the sampled scenes and the switch steps (default 0)")
+    p.add_argument("--workers", type=int, default=2, help="processes, one pinned core each (default 2)")
+    p.add_argument("--sim", default=DEFAULT_SIM, choices=list(SIM_PATHS))
+    p.set_defaults(func=_collect_recovery)
     p = sub.add_parser("train-policy", help="train the learned-state policy (collecting its demonstrations first "
                                             "if --data holds none)")
-    p.add_argument("--data", default="data/demos", help="the demonstrations (default data/demos; collected if absent)")
+    p.add_argument("--data", default="data/demos", help="the demonstrations, one folder or several comma-separated "
+                                                        "(default data/demos; the first is collected if absent)")
+    p.add_argument("--init", help="start from this checkpoint's weights, input statistics and model config "
+                                  "(a DAgger round's fine-tune)")
+    p.add_argument("--lr", type=float, default=3e-4, help="peak learning rate (default 3e-4)")
     p.add_argument("--out", help="checkpoint folder (default: the one the policy loads, "
                                  "bridgelang/policies/learned/checkpoint)")
     p.add_argument("--epochs", type=int, default=20)

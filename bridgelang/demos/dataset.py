@@ -3,7 +3,8 @@
     DIR/meta/info.json          format, fps, features (dtype, shape, what each number is)
     DIR/meta/tasks.jsonl        {"task_index", "task"}: the instruction as given
     DIR/meta/episodes.jsonl     one line per kept episode: index, task, suite, task id, length,
-                                scene seed, noise, token names, the sampled initial MuJoCo state
+                                scene seed, noise, token names, the sampled initial MuJoCo state;
+                                a recovery episode adds source, switch_step and switch_reason
     DIR/meta/episodes_stats.jsonl   per episode, each column's min, max, mean, std and count
     DIR/meta/collection.json    what was played and kept, per task, and the seconds it took
     DIR/data/chunk-000/episode_000000.parquet   one row per frame
@@ -45,6 +46,7 @@ class Episode:
     tokens: list = field(default_factory=list)
     actions: list = field(default_factory=list)
     executed: list = field(default_factory=list)
+    extra: dict = field(default_factory=dict)  # written into the episode's meta line (a recovery's switch)
 
     def add(self, state, tokens, action, executed) -> None:
         padded = np.zeros((MAX_TOKENS, TOKEN_DIM), dtype=np.float32)
@@ -120,7 +122,7 @@ class DatasetWriter:
         frame.to_parquet(path, index=False)
         meta = {"episode_index": index, "tasks": [ep.task], "length": n, "suite": ep.suite, "task_id": ep.task_id,
                 "scene_seed": ep.scene_seed, "noise": ep.noise, "token_names": ep.token_names,
-                "initial_state": [float(x) for x in ep.initial_state]}
+                "initial_state": [float(x) for x in ep.initial_state], **ep.extra}
         with open(self.root / "meta" / "episodes.jsonl", "a") as fh:
             fh.write(json.dumps(meta) + "\n")
         with open(self.root / "meta" / "episodes_stats.jsonl", "a") as fh:

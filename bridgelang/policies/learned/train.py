@@ -56,8 +56,23 @@ class Arrays:
 SETTLE = np.array([0, 0, 0, 0, 0, 0, -1.0], dtype=np.float32)  # what the env got before the first step
 
 
-def load_arrays(root: Path, chunk: int, encoder: TextEncoder, prev_action: bool = False) -> Arrays:
-    episodes, frames = read_episodes(root), read_frames(root)
+def read_sets(roots) -> tuple[list[dict], "pd.DataFrame"]:
+    """The episodes and frames of one or more data sets, episode indices made unique across them."""
+    import pandas as pd
+
+    roots = [roots] if isinstance(roots, (str, Path)) else list(roots)
+    all_eps, all_frames, offset = [], [], 0
+    for root in roots:
+        episodes, frames = read_episodes(root), read_frames(root)
+        all_eps += [{**e, "episode_index": e["episode_index"] + offset} for e in episodes]
+        frames["episode_index"] += offset
+        all_frames.append(frames)
+        offset += 1 + max(e["episode_index"] for e in episodes)
+    return all_eps, pd.concat(all_frames, ignore_index=True)
+
+
+def load_arrays(roots, chunk: int, encoder: TextEncoder, prev_action: bool = False) -> Arrays:
+    episodes, frames = read_sets(roots)
     texts = sorted({e["tasks"][0] for e in episodes})
     names = sorted({n for e in episodes for n in e["token_names"]} | {""})
     text_idx, name_idx = {t: i for i, t in enumerate(texts)}, {n: i for i, n in enumerate(names)}
@@ -99,27 +114,48 @@ def input_stats(a: Arrays, train_rows: np.ndarray) -> dict:
 
 
 def collection_summary(root: Path) -> dict:
-    """What collect-demos played and kept (its totals, config and seconds), for the checkpoint."""
+    """What collect-demos (or collect-recovery) played and kept: totals, config, seconds."""
     path = Path(root) / "meta" / "collection.json"
     if not path.exists():
         return {}
     c = json.loads(path.read_text())
-    return {k: c.get(k) for k in ("config", "suites", "seconds", "totals")}
+    return {k: c[k] for k in ("kind", "config", "learner_weights_sha256", "suites", "seconds", "totals") if k in c}
 
 
-def data_hash(root: Path) -> str:
+def data_hash(roots) -> str:
+    """Of the data sets' meta files, in the order given (a single set hashes as it always did)."""
+    roots = [roots] if isinstance(roots, (str, Path)) else list(roots)
     h = hashlib.sha256()
-    for f in sorted(Path(root).glob("meta/*.json*")):
-        h.update(f.read_bytes())
+    for root in roots:
+        for f in sorted(Path(root).glob("meta/*.json*")):
+            h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
 
-def train(root: Path, out: Path, model_cfg=None, cfg: TrainConfig = TrainConfig(), log=print) -> dict:
+def data_summary(roots, a: "Arrays", episodes) -> dict:
+    roots = [roots] if isinstance(roots, (str, Path)) else list(roots)
+    out = {"root_name": ",".join(Path(r).name for r in roots), "hash": data_hash(roots),
+           "episodes": int(len(episodes)), "frames": int(len(a.state)), "tasks": int(len(a.text_table))}
+    if len(roots) > 1:
+        out["sets"] = [{"root_name": Path(r).name, "collection": collection_summary(r)} for r in roots]
+    return out
+
+
+def train(root, out: Path, model_cfg=None, cfg: TrainConfig = TrainConfig(), log=print, init: Path | None = None) -> dict:
+    """Train on one data set or several (``root`` a path or a list of paths). ``init``: start
+    from that checkpoint's weights and keep its input statistics and model config (fine-tuning,
+    as a DAgger round does on the union of the data)."""
     import torch
     from tqdm import tqdm
 
     from bridgelang.policies.learned.model import ModelConfig, StatePolicyNet
 
+    init_net = init_meta = None
+    if init is not None:
+        from bridgelang.policies.learned.checkpoint import load_checkpoint
+
+        init_net, init_meta = load_checkpoint(init)
+        model_cfg = init_net.cfg
     model_cfg = model_cfg or ModelConfig()
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
@@ -130,7 +166,7 @@ def train(root: Path, out: Path, model_cfg=None, cfg: TrainConfig = TrainConfig(
     val_eps = set(rng.choice(episodes, max(1, int(len(episodes) * cfg.val_fraction)), replace=False).tolist())
     is_val = np.isin(a.episode, list(val_eps))
     train_rows, val_rows = np.flatnonzero(~is_val), np.flatnonzero(is_val)
-    stats = input_stats(a, train_rows)
+    stats = init_meta["stats"] if init_meta else input_stats(a, train_rows)
     log(f"data: {len(episodes)} episodes, {len(a.state)} frames ({len(train_rows)} train, {len(val_rows)} validation), "
         f"{len(a.text_table)} instructions, {len(a.name_table)} token names; loaded in {time.perf_counter() - t0:.1f} s")
 
@@ -145,6 +181,8 @@ def train(root: Path, out: Path, model_cfg=None, cfg: TrainConfig = TrainConfig(
         return (text_table[t["text"][r]], t["state"][r], name_table[t["names"][r]], t["tokens"][r], t["mask"][r]), t["chunks"][r]
 
     net = StatePolicyNet(model_cfg)
+    if init_net is not None:
+        net.load_state_dict(init_net.state_dict())
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps = cfg.epochs * int(np.ceil(len(train_rows) / cfg.batch))
     warm = max(1, steps // 30)  # linear warm-up, then cosine to zero
@@ -173,12 +211,15 @@ def train(root: Path, out: Path, model_cfg=None, cfg: TrainConfig = TrainConfig(
     for row in curve:
         log(f"epoch {row['epoch']:3d}  train L1 {row['train_l1']:.4f}  validation L1 {row['val_l1']:.4f}")
     meta = {"model": model_cfg.as_dict(), "train": asdict(cfg), "stats": stats, "encoder": ENCODER,
-            "data": {"root_name": Path(root).name, "hash": data_hash(root), "episodes": int(len(episodes)),
-                     "frames": int(len(a.state)), "tasks": int(len(a.text_table))},
-            "collection": collection_summary(root), "train_seconds": round(seconds, 1), "curve": curve,
+            "data": data_summary(root, a, episodes),
+            "collection": collection_summary(root if isinstance(root, (str, Path)) else list(root)[0]),
+            "train_seconds": round(seconds, 1), "curve": curve,
             "parameters": int(sum(p.numel() for p in net.parameters()))}
     from bridgelang.policies.learned.checkpoint import save_checkpoint
 
+    if init_meta is not None:
+        meta["init"] = {"weights_sha256": init_meta["weights_sha256"], "data": init_meta["data"],
+                        "train": init_meta["train"], "train_seconds": init_meta.get("train_seconds")}
     save_checkpoint(out, net, meta)
     log(f"trained in {seconds:.0f} s ({cfg.epochs} epochs, {meta['parameters']:,} parameters) -> {out}")
     return meta

@@ -1,0 +1,212 @@
+"""Recovery demonstrations: the expert takes over from states the learned policy reached.
+
+Behaviour cloning on the expert's own paths never shows the learner a way back from its own
+mistakes; watched, the learned-state policy closes the gripper a few centimetres short of an
+object and never grasps again. HG-DAgger's answer is an expert that takes control when the
+learner goes wrong and is recorded only while it has control. Here that expert is the scripted
+reference policy, which compiles the instruction afresh and servos on the scene, so it can
+start from a state it did not reach itself.
+
+Per freshly sampled scene (its own seed namespace, never an evaluation init state; checked as
+in ``collect``): the learner plays the bare instruction and control passes to the expert at the
+first of
+
+- a *missed grasp*: the learner has held the gripper closed ``CLOSE_STEPS + 5`` steps and the
+  fingers are shut on nothing (``gripper_gap() < MIN_HELD_GAP``);
+- a random step in ``[earliest, latest_fraction * step limit)``, once the hand is empty.
+
+Control never passes once the learner has let go of an object it held: a fresh expert would
+pick that object again, which contradicts the demonstrations of the task's next step. A scene
+where the learner succeeds, or lets go, before any switch yields nothing; both are counted.
+Only the expert's segment is recorded (the learner's states carry no expert label), and it is
+kept only if the expert then completes the task within the step limit.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from bridgelang.demos.collect import EVAL_STATE_TOLERANCE, distance_to_eval_states
+from bridgelang.demos.dataset import MAX_TOKENS, Episode
+
+
+def recovery_seed(suite: str, task_id: int, k: int, seed: int) -> int:
+    """The seed of recovery scene ``k``: a namespace apart from the demonstrations' and the cases'."""
+    key = f"bridgelang-recovery/{suite}/{task_id}/{k}/{seed}".encode()
+    return int.from_bytes(hashlib.sha256(key).digest()[:4], "big")
+
+
+@dataclass(frozen=True)
+class RecoveryConfig:
+    checkpoint: str = ""  # the learner whose states the expert takes over ("" = the shipped one)
+    scenes: int = 20  # sampled scenes per task
+    seed: int = 0
+    replan: int = 6  # the learner plays as evaluated
+    earliest: int = 20  # the random switch step falls in [earliest, latest_fraction * step limit)
+    latest_fraction: float = 0.6
+    protocol: str = "openvla"
+    sim: str = "fast"
+
+
+COUNTS = ("played", "kept", "failed", "refused", "errors", "switched_missed_grasp", "switched_random",
+          "learner_succeeded", "learner_let_go", "no_switch", "frames", "equal_to_eval_state")
+
+
+class SwitchRule:
+    """When control passes from the learner to the expert (see the module's docstring)."""
+
+    def __init__(self, random_step: int):
+        from bridgelang.policies.scripted.skills import CLOSE_STEPS
+
+        self.random_step = random_step
+        self.closed_for = 0
+        self.held = False
+        self.let_go = False
+        self.missed_after = CLOSE_STEPS + 5
+
+    def update(self, scene, step: int, action) -> str | None:
+        """After the learner's ``action`` at ``step``: the switch's reason, or None to go on."""
+        from bridgelang.policies.scripted.skills import MIN_HELD_GAP
+
+        closed = action[6] > 0
+        self.closed_for = self.closed_for + 1 if closed else 0
+        gap = scene.gripper_gap()
+        holding = gap > MIN_HELD_GAP and any(scene.gripper_touches(o) for o in scene.objects)
+        if holding and closed:
+            self.held = True
+        elif self.held and not closed:
+            self.let_go = True
+        if self.let_go:
+            return None
+        if self.closed_for >= self.missed_after and gap < MIN_HELD_GAP:
+            return "missed_grasp"
+        if step >= self.random_step and not holding:
+            return "random"
+        return None
+
+
+def recover_task(suite: str, task_id: int, cfg: RecoveryConfig) -> tuple[list[Episode], dict]:
+    """Play ``cfg.scenes`` sampled scenes of one task with a takeover each; (kept episodes, counts)."""
+    from bridgelang.envs import runtime
+
+    runtime.prepare()
+    from bridgelang.core.errors import Refusal
+    from bridgelang.envs.libero_env import LiberoEnv
+    from bridgelang.envs.protocol import SETTLE_ACTION, get_protocol
+    from bridgelang.envs.suites import get_task, init_states
+    from bridgelang.policies.learned.features import Layout, state_features, token_features
+    from bridgelang.policies.learned.policy import LearnedStatePolicy
+    from bridgelang.policies.scripted.policy import ScriptedPolicy
+
+    protocol, task = get_protocol(cfg.protocol), get_task(suite, task_id)
+    limit = protocol.max_steps_for(suite)
+    learner = LearnedStatePolicy(checkpoint=cfg.checkpoint, replan=cfg.replan)
+    counts = {k: 0 for k in COUNTS} | {"min_distance_to_eval": float("inf")}
+    eval_states = np.asarray(init_states(suite, task_id))
+    kept: list[Episode] = []
+    start = time.perf_counter()
+    env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=cfg.sim)
+    try:
+        for k in range(cfg.scenes):
+            seed = recovery_seed(suite, task_id, k, cfg.seed)
+            counts["played"] += 1
+            try:
+                initial = env.reset_sampled(seed)
+                distance = distance_to_eval_states(initial, eval_states)
+                counts["min_distance_to_eval"] = min(counts["min_distance_to_eval"], distance)
+                if distance < EVAL_STATE_TOLERANCE:
+                    counts["equal_to_eval_state"] += 1
+                    continue
+                for _ in range(protocol.settle_steps):
+                    env.step(SETTLE_ACTION)
+                layout = Layout.of(env.scene)
+                if len(layout.tokens) > MAX_TOKENS:
+                    raise ValueError(f"{task.key} has {len(layout.tokens)} tokens, more than {MAX_TOKENS}")
+                rng = np.random.default_rng(seed)
+                rule = SwitchRule(int(rng.integers(cfg.earliest, max(cfg.earliest + 1, int(cfg.latest_fraction * limit)))))
+                learner.reset(task.language, seed, suite=suite)
+                step, reason, outcome = 0, None, None
+                while step < limit and reason is None:
+                    action = learner.act(env.observation(task.language, privileged=True))
+                    env.step(action)
+                    step += 1
+                    if env.success():
+                        outcome = "learner_succeeded"
+                        break
+                    reason = rule.update(env.scene, step, action)
+                    if rule.let_go:
+                        outcome = "learner_let_go"
+                        break
+                if reason is None:
+                    counts[outcome or "no_switch"] += 1
+                    continue
+                counts[f"switched_{reason}"] += 1
+                ep = Episode(suite, task_id, task.language, seed, 0.0, layout.names, initial,
+                             extra={"source": "recovery", "switch_step": step, "switch_reason": reason})
+                expert = ScriptedPolicy()
+                expert.reset(task.language, seed, suite=suite)
+                success = False
+                for _ in range(limit - step):
+                    action = np.asarray(expert.act(env.observation(task.language, privileged=True)), dtype=np.float64)
+                    ep.add(state_features(env.scene), token_features(env.scene, layout), action, action)
+                    env.step(action)
+                    if env.success():
+                        success = True
+                        break
+            except Refusal:
+                counts["refused"] += 1
+                continue
+            except Exception as exc:  # noqa: BLE001 - a broken scene is counted and the env rebuilt
+                counts["errors"] += 1
+                counts.setdefault("first_error", f"{type(exc).__name__}: {exc}"[:300])
+                env.close()
+                env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=cfg.sim)
+                continue
+            if success:
+                kept.append(ep)
+                counts["kept"] += 1
+                counts["frames"] += len(ep)
+            else:
+                counts["failed"] += 1
+    finally:
+        env.close()
+    counts["seconds"] = round(time.perf_counter() - start, 1)
+    return kept, counts
+
+
+def _recover_one(args):
+    return args[:2], recover_task(*args)
+
+
+def collect_recovery(root, suites: list[str], cfg: RecoveryConfig, workers: int = 2, progress=None) -> dict:
+    """Recovery episodes for every task of ``suites`` into the data set at ``root``; the summary."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from bridgelang.demos.collect import _pin_worker
+    from bridgelang.demos.dataset import DatasetWriter
+    from bridgelang.envs.suites import tasks
+    from bridgelang.policies.learned.checkpoint import DEFAULT, sha256
+
+    checkpoint = cfg.checkpoint or str(DEFAULT)
+    jobs = [(s, t.task_id, cfg) for s in suites for t in tasks(s)]
+    writer, per_task, start = DatasetWriter(root), {}, time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers, initializer=_pin_worker) as pool:
+        for (suite, task_id), (episodes, counts) in pool.map(_recover_one, jobs):
+            for ep in episodes:
+                writer.write(ep)
+            per_task[f"{suite}-t{task_id:02d}"] = counts
+            if progress is not None:
+                progress(suite, task_id, counts)
+    totals = {k: sum(c[k] for c in per_task.values()) for k in COUNTS}
+    totals["min_distance_to_eval"] = min(c["min_distance_to_eval"] for c in per_task.values())
+    from pathlib import Path
+
+    summary = {"kind": "recovery (expert takeover from the learner's states)", "config": asdict(cfg),
+               "learner_weights_sha256": sha256(Path(checkpoint) / "model.pt"), "suites": suites, "workers": workers,
+               "seconds": round(time.perf_counter() - start, 1), "totals": totals, "per_task": per_task}
+    writer.close(summary)
+    return summary
