@@ -60,6 +60,45 @@ def test_no_switch_once_the_learner_has_let_go_of_what_it_held():
     assert all(rule.update(scene, t, CLOSE) is None for t in range(4, 40))
 
 
+def test_a_resuming_expert_may_take_over_after_a_let_go():
+    scene, rule = FakeScene(), SwitchRule(random_step=3, after_let_go=True)
+    scene.gap, scene.touching = 0.03, True
+    rule.update(scene, 1, CLOSE)
+    scene.touching = False
+    assert rule.update(scene, 2, OPEN) is None and rule.let_go
+    assert rule.update(scene, 3, OPEN) == "random"
+
+
+class PlacedScene(FakeScene):
+    """A stand-in scene with one object: its centre, its bottom, and whether the hand touches it."""
+
+    def __init__(self, xy, bottom, touching=False):
+        super().__init__()
+        self.xy, self.bottom, self.touching = np.asarray(xy, float), bottom, touching
+
+    def pos(self, name):
+        return np.array([*self.xy, self.bottom + 0.02])
+
+    def box(self, name):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(lo=np.array([*(self.xy - 0.02), self.bottom]))
+
+
+def test_already_placed_wants_the_object_near_the_target_down_on_it_and_out_of_the_hand():
+    from bridgelang.policies.scripted.grounding import Place
+    from bridgelang.policies.scripted.policy import already_placed
+
+    plate = Place(np.array([0.1, 0.2]), 0.90, inside=False, name="plate_1")
+    basket = Place(np.array([0.1, 0.2]), 0.85, inside=True, name="basket_1")
+    assert already_placed(PlacedScene([0.12, 0.21], 0.905), "bowl_1", "on", plate)
+    assert not already_placed(PlacedScene([0.12, 0.21], 0.905, touching=True), "bowl_1", "on", plate)  # held
+    assert not already_placed(PlacedScene([0.20, 0.21], 0.905), "bowl_1", "on", plate)  # 10 cm off
+    assert not already_placed(PlacedScene([0.12, 0.21], 0.99), "bowl_1", "on", plate)  # still above it
+    assert already_placed(PlacedScene([0.15, 0.17], 0.87), "soup_1", "in", basket)  # 6 cm off, inside
+    assert not already_placed(PlacedScene([0.15, 0.17], 0.97), "soup_1", "in", basket)  # over the rim
+
+
 def test_recovery_seeds_are_their_own_namespace():
     rec = {recovery_seed("libero_goal", t, k, 0) for t in range(10) for k in range(20)}
     demo = {demo_seed("libero_goal", t, k, 0) for t in range(10) for k in range(20)}

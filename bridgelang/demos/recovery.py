@@ -15,9 +15,12 @@ first of
   fingers are shut on nothing (``gripper_gap() < MIN_HELD_GAP``);
 - a random step in ``[earliest, latest_fraction * step limit)``, once the hand is empty.
 
-Control never passes once the learner has let go of an object it held: a fresh expert would
-pick that object again, which contradicts the demonstrations of the task's next step. A scene
-where the learner succeeds, or lets go, before any switch yields nothing; both are counted.
+The expert resumes (``ScriptedPolicy(resume=True)``): a step whose object already rests where
+it goes is skipped, so after the learner has put one object away the expert goes on to the
+next instead of picking the first again (which would contradict the demonstrations of the
+task's next step). With ``resume=False`` control never passes once the learner has let go of
+an object it held. A scene where the learner succeeds (or, without resume, lets go) before any
+switch yields nothing; both are counted.
 Only the expert's segment is recorded (the learner's states carry no expert label), and it is
 kept only if the expert then completes the task within the step limit.
 """
@@ -48,6 +51,7 @@ class RecoveryConfig:
     replan: int = 6  # the learner plays as evaluated
     earliest: int = 20  # the random switch step falls in [earliest, latest_fraction * step limit)
     latest_fraction: float = 0.6
+    resume: bool = True  # the expert skips steps already done; else no switch after a let-go
     protocol: str = "openvla"
     sim: str = "fast"
 
@@ -59,10 +63,11 @@ COUNTS = ("played", "kept", "failed", "refused", "errors", "switched_missed_gras
 class SwitchRule:
     """When control passes from the learner to the expert (see the module's docstring)."""
 
-    def __init__(self, random_step: int):
+    def __init__(self, random_step: int, after_let_go: bool = False):
         from bridgelang.policies.scripted.skills import CLOSE_STEPS
 
         self.random_step = random_step
+        self.after_let_go = after_let_go
         self.closed_for = 0
         self.held = False
         self.let_go = False
@@ -80,7 +85,7 @@ class SwitchRule:
             self.held = True
         elif self.held and not closed:
             self.let_go = True
-        if self.let_go:
+        if self.let_go and not self.after_let_go:
             return None
         if self.closed_for >= self.missed_after and gap < MIN_HELD_GAP:
             return "missed_grasp"
@@ -127,7 +132,8 @@ def recover_task(suite: str, task_id: int, cfg: RecoveryConfig) -> tuple[list[Ep
                 if len(layout.tokens) > MAX_TOKENS:
                     raise ValueError(f"{task.key} has {len(layout.tokens)} tokens, more than {MAX_TOKENS}")
                 rng = np.random.default_rng(seed)
-                rule = SwitchRule(int(rng.integers(cfg.earliest, max(cfg.earliest + 1, int(cfg.latest_fraction * limit)))))
+                rule = SwitchRule(int(rng.integers(cfg.earliest, max(cfg.earliest + 1, int(cfg.latest_fraction * limit)))),
+                                  after_let_go=cfg.resume)
                 learner.reset(task.language, seed, suite=suite)
                 step, reason, outcome = 0, None, None
                 while step < limit and reason is None:
@@ -138,7 +144,7 @@ def recover_task(suite: str, task_id: int, cfg: RecoveryConfig) -> tuple[list[Ep
                         outcome = "learner_succeeded"
                         break
                     reason = rule.update(env.scene, step, action)
-                    if rule.let_go:
+                    if rule.let_go and not cfg.resume:
                         outcome = "learner_let_go"
                         break
                 if reason is None:
@@ -147,7 +153,7 @@ def recover_task(suite: str, task_id: int, cfg: RecoveryConfig) -> tuple[list[Ep
                 counts[f"switched_{reason}"] += 1
                 ep = Episode(suite, task_id, task.language, seed, 0.0, layout.names, initial,
                              extra={"source": "recovery", "switch_step": step, "switch_reason": reason})
-                expert = ScriptedPolicy()
+                expert = ScriptedPolicy(resume=cfg.resume)
                 expert.reset(task.language, seed, suite=suite)
                 success = False
                 for _ in range(limit - step):

@@ -37,7 +37,7 @@ class ScriptedPolicy:
         description="privileged-state scripted skill executor (reference policy, not a VLA)",
     )
 
-    def __init__(self, disabled_skills: tuple[str, ...] | str = ()):
+    def __init__(self, disabled_skills: tuple[str, ...] | str = (), resume: bool | str = False):
         # a string comes from `--policy-option disabled_skills=push,twist`; the option exists to
         # plant a known regression (the gate's tests), never for a reported result
         if isinstance(disabled_skills, str):
@@ -46,6 +46,9 @@ class ScriptedPolicy:
         if unknown:
             raise ValueError(f"disabled_skills: unknown skill {', '.join(unknown)}; expected some of {', '.join(SKILL_VERBS)}")
         self.disabled_skills = tuple(disabled_skills)
+        # resume: skip placing an object that already sits where its step puts it. Only for an
+        # expert taking over mid-episode (recovery demonstrations); reported results never set it
+        self.resume = resume if isinstance(resume, bool) else resume.lower() in ("1", "true", "yes")
         self._program = None
         self.followed = None  # "plan" or "task": which part of the instruction was executed
         self.skills: list[Skill] = []
@@ -104,12 +107,16 @@ class ScriptedPolicy:
         if skill.verb == "pick":
             name = _object(scene, skill.obj, skill.qualifier, memory)
             memory["last"] = name
+            if self.resume and _placed_by_next_step(scene, name, memory["later"]):
+                return  # its place step will find it there too
             yield from sk.pick(scene, hand, name)
         elif skill.verb == "place":
             for name in _objects(scene, skill, hand, memory):
                 target_phrase = memory["target"] if skill.target == "it" else skill.target
                 target = resolve_place(scene, skill.relation, target_phrase or "")
                 memory["target"], memory["last"] = target_phrase, name
+                if self.resume and hand.held != name and already_placed(scene, name, skill.relation, target):
+                    continue
                 opening = enclosed.opening_of(scene, target) if skill.relation == "in" else None
                 if opening is not None and hand.held != name:  # under a roof: slid in by the handle
                     yield from enclosed.insert_by_handle(scene, hand, name, target.fixture, target.site, opening)
@@ -186,6 +193,34 @@ def _named_objects(scene, skills: list[Skill]) -> set[str]:
                 except GroundingError:
                     pass
     return names
+
+
+PLACED_XY = {"in": 0.07, "on": 0.05}  # m from the target point, by relation; sides: SIDE_XY
+SIDE_XY = 0.04
+PLACED_Z = 0.03  # m between the object's bottom and the surface (inside: below the rim allowance)
+
+
+def already_placed(scene, name: str, relation: str | None, target) -> bool:
+    """Whether ``name`` rests where a place step puts it: near the target point, down on its
+    surface, and not in the hand. Loose on purpose: a wrong "yes" leaves the task undone, and
+    a recovery episode is kept only if the task is done."""
+    if scene.gripper_touches(name):
+        return False
+    box = scene.box(name)
+    xy = float(np.linalg.norm(scene.pos(name)[:2] - np.asarray(target.xy[:2])))
+    if xy > PLACED_XY.get(relation or "", SIDE_XY):
+        return False
+    if target.inside:
+        return float(box.lo[2]) < target.surface_z + 2 * PLACED_Z
+    return abs(float(box.lo[2]) - target.surface_z) < PLACED_Z
+
+
+def _placed_by_next_step(scene, name: str, later: list[Skill]) -> bool:
+    """A pick whose next step places "it": is the object already where that step puts it?"""
+    nxt = later[0] if later else None
+    if nxt is None or nxt.verb != "place" or nxt.obj not in (None, "it") or nxt.target in (None, "it"):
+        return False
+    return already_placed(scene, name, nxt.relation, resolve_place(scene, nxt.relation, nxt.target))
 
 
 def check_grounded(scene, skills: list[Skill]) -> None:
