@@ -13,6 +13,7 @@ import pytest
 from bridgelang.core.case import scene_seed
 from bridgelang.demos.collect import EVAL_STATE_TOLERANCE, demo_seed, distance_to_eval_states, is_noisy
 from bridgelang.demos.dataset import MAX_TOKENS, DatasetWriter, Episode, read_episodes, read_frames
+from bridgelang.demos.recovery import recovery_seed
 from bridgelang.envs.snapshot import load_snapshot
 from bridgelang.policies.learned.features import STATE_DIM, TOKEN_DIM, Layout, state_features, token_features, words
 
@@ -215,7 +216,7 @@ def test_the_shipped_checkpoint_records_its_data_and_training(shipped):
 @pytest.mark.sim
 @pytest.mark.parametrize("suite", ["libero_spatial", "libero_object", "libero_goal", "libero_10"])
 def test_demonstration_scenes_are_not_evaluation_init_states(suite):
-    """Sampled demonstration scenes against the task's 50 evaluation init states; and the same
+    """Sampled demonstration and recovery scenes against the task's 50 evaluation init states; and the same
     check on an evaluation reset, which must find it (the check can fail)."""
     from bridgelang.envs.libero_env import LiberoEnv
     from bridgelang.envs.suites import get_task, init_states
@@ -224,8 +225,9 @@ def test_demonstration_scenes_are_not_evaluation_init_states(suite):
     evals = np.asarray(init_states(suite, 0))
     with LiberoEnv(task, cameras=False) as env:
         for k in range(3):
-            state = env.reset_sampled(demo_seed(suite, 0, k, 0))
-            assert distance_to_eval_states(state, evals) > 1e-3  # objects sampled elsewhere, by centimetres
+            for seed in (demo_seed(suite, 0, k, 0), recovery_seed(suite, 0, k, 0)):  # demonstrations, recoveries
+                state = env.reset_sampled(seed)
+                assert distance_to_eval_states(state, evals) > 1e-3  # objects sampled elsewhere, by centimetres
         env.reset(4, scene_seed(suite, 0, 4, 7))
         evaluation = np.asarray(env._env.env.sim.get_state().flatten())
         assert distance_to_eval_states(evaluation, evals) < EVAL_STATE_TOLERANCE
