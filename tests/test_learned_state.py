@@ -231,3 +231,17 @@ def test_demonstration_scenes_are_not_evaluation_init_states(suite):
         env.reset(4, scene_seed(suite, 0, 4, 7))
         evaluation = np.asarray(env._env.env.sim.get_state().flatten())
         assert distance_to_eval_states(evaluation, evals) < EVAL_STATE_TOLERANCE
+
+
+def test_the_recovery_checkpoint_is_a_fine_tune_of_the_shipped_one_on_its_own_recoveries():
+    """Provenance, read from the files: the recovery checkpoint started from the shipped weights,
+    and its recovery data set was played by that same learner."""
+    from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED, sha256
+
+    meta = json.loads((NAMED["recovery"] / "checkpoint.json").read_text())
+    shipped = sha256(DEFAULT / "model.pt")
+    assert meta["init"]["weights_sha256"] == shipped != meta["weights_sha256"]
+    base, recovery = (s["collection"] for s in meta["data"]["sets"])
+    assert base["totals"]["equal_to_eval_state"] == recovery["totals"]["equal_to_eval_state"] == 0
+    assert recovery["kind"].startswith("recovery") and recovery["learner_weights_sha256"] == shipped
+    assert meta["data"]["episodes"] == base["totals"]["kept"] + recovery["totals"]["kept"]

@@ -195,9 +195,9 @@ def collect_recovery(root, suites: list[str], cfg: RecoveryConfig, workers: int 
     from bridgelang.demos.collect import _pin_worker
     from bridgelang.demos.dataset import DatasetWriter
     from bridgelang.envs.suites import tasks
-    from bridgelang.policies.learned.checkpoint import DEFAULT, sha256
+    from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED, sha256
 
-    checkpoint = cfg.checkpoint or str(DEFAULT)
+    checkpoint = NAMED.get(cfg.checkpoint) or cfg.checkpoint or str(DEFAULT)
     jobs = [(s, t.task_id, cfg) for s in suites for t in tasks(s)]
     writer, per_task, start = DatasetWriter(root), {}, time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers, initializer=_pin_worker) as pool:

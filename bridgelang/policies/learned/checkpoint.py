@@ -12,6 +12,8 @@ import json
 from pathlib import Path
 
 DEFAULT = Path(__file__).resolve().parent / "checkpoint"
+# the shipped checkpoints by name (``--policy-option checkpoint=recovery``); any other value is a path
+NAMED = {"shipped": DEFAULT, "recovery": DEFAULT.parent / "checkpoint-recovery"}
 WEIGHTS, META = "model.pt", "checkpoint.json"
 
 

@@ -32,9 +32,9 @@ class LearnedStatePolicy:
 
     def __init__(self, checkpoint: str = "", threads: int | str = 1, ensemble: float | str = 0.0,
                  replan: int | str = 6):
-        from bridgelang.policies.learned.checkpoint import DEFAULT
+        from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED
 
-        self.path = Path(checkpoint) if checkpoint else DEFAULT
+        self.path = NAMED.get(checkpoint) or (Path(checkpoint) if checkpoint else DEFAULT)
         self.threads = int(threads)
         # temporal ensembling (ACT): the step's action averaged over the chunks that predicted it,
         # weight exp(-ensemble * age); 0 plays each new chunk's first action alone
