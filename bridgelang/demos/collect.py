@@ -53,8 +53,15 @@ def distance_to_eval_states(state: np.ndarray, eval_states: np.ndarray) -> float
     return float(np.min(np.max(np.abs(eval_states[:, 1:1 + nq] - state[1:1 + nq]), axis=1)))
 
 
-def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Episode], dict]:
-    """Play ``cfg.scenes`` sampled scenes of one task; (kept episodes, counts)."""
+def play_sampled_scenes(suite: str, task_id: int, seeds: list[int], play, counts: dict, *, protocol_name: str,
+                        sim: str) -> list[Episode]:
+    """The scene loop both collectors share: per seed a freshly sampled scene (dropped and
+    counted if it equals an evaluation init state), the protocol's settle, the scene's tokens;
+    then ``play(env, task, protocol, k, seed, initial, layout)`` plays it and returns the episode
+    to keep, ``None`` for a failure, or ``False`` for a scene that yields nothing (it counts why
+    itself). A refusal or an error is counted, the env rebuilt after an error, and the loop goes
+    on. Returns the kept episodes; ``counts`` gains played, kept, failed, refused, errors, frames,
+    equal_to_eval_state, min_distance_to_eval and seconds."""
     from bridgelang.envs import runtime
 
     runtime.prepare()
@@ -62,22 +69,19 @@ def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Epi
     from bridgelang.envs.libero_env import LiberoEnv
     from bridgelang.envs.protocol import SETTLE_ACTION, get_protocol
     from bridgelang.envs.suites import get_task, init_states
-    from bridgelang.policies.learned.features import Layout, state_features, token_features
-    from bridgelang.policies.scripted.policy import ScriptedPolicy
+    from bridgelang.policies.learned.features import Layout
 
-    protocol, task = get_protocol(cfg.protocol), get_task(suite, task_id)
-    counts = {"played": 0, "kept": 0, "failed": 0, "refused": 0, "errors": 0, "kept_noisy": 0, "played_noisy": 0,
-              "frames": 0, "equal_to_eval_state": 0, "min_distance_to_eval": float("inf")}
+    protocol, task = get_protocol(protocol_name), get_task(suite, task_id)
+    for key in ("played", "kept", "failed", "refused", "errors", "frames", "equal_to_eval_state"):
+        counts.setdefault(key, 0)
+    counts.setdefault("min_distance_to_eval", float("inf"))
     eval_states = np.asarray(init_states(suite, task_id))
     kept: list[Episode] = []
     start = time.perf_counter()
-    env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=cfg.sim)
+    env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=sim)
     try:
-        for k in range(cfg.scenes):
-            seed = demo_seed(suite, task_id, k, cfg.seed)
-            noisy = is_noisy(k, cfg.noisy_fraction)
+        for k, seed in enumerate(seeds):
             counts["played"] += 1
-            counts["played_noisy"] += int(noisy)
             try:
                 initial = env.reset_sampled(seed)
                 distance = distance_to_eval_states(initial, eval_states)
@@ -90,22 +94,7 @@ def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Epi
                 layout = Layout.of(env.scene)
                 if len(layout.tokens) > MAX_TOKENS:
                     raise ValueError(f"{task.key} has {len(layout.tokens)} tokens, more than {MAX_TOKENS}")
-                ep = Episode(suite, task_id, task.language, seed, cfg.noise if noisy else 0.0, layout.names, initial)
-                policy = ScriptedPolicy()
-                policy.reset(task.language, seed, suite=suite)
-                rng = np.random.default_rng(seed)
-                success = False
-                for _ in range(protocol.max_steps_for(suite)):
-                    obs = env.observation(task.language, privileged=True)
-                    action = np.asarray(policy.act(obs), dtype=np.float64)
-                    executed = action.copy()
-                    if noisy:
-                        executed[:6] = np.clip(executed[:6] + rng.normal(0.0, cfg.noise, 6), -1.0, 1.0)
-                    ep.add(state_features(env.scene), token_features(env.scene, layout), action, executed)
-                    env.step(executed)
-                    if env.success():
-                        success = True
-                        break
+                ep = play(env, task, protocol, k, seed, initial, layout)
             except Refusal:
                 counts["refused"] += 1
                 continue
@@ -113,18 +102,49 @@ def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Epi
                 counts["errors"] += 1
                 counts.setdefault("first_error", f"{type(exc).__name__}: {exc}"[:300])
                 env.close()
-                env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=cfg.sim)
+                env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=sim)
                 continue
-            if success:
-                kept.append(ep)
-                counts["kept"] += 1
-                counts["kept_noisy"] += int(noisy)
-                counts["frames"] += len(ep)
-            else:
+            if ep is False:
+                continue
+            if ep is None:
                 counts["failed"] += 1
+                continue
+            kept.append(ep)
+            counts["kept"] += 1
+            counts["frames"] += len(ep)
     finally:
         env.close()
     counts["seconds"] = round(time.perf_counter() - start, 1)
+    return kept
+
+
+def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Episode], dict]:
+    """Play ``cfg.scenes`` sampled scenes of one task; (kept episodes, counts)."""
+    from bridgelang.policies.learned.features import state_features, token_features
+    from bridgelang.policies.scripted.policy import ScriptedPolicy
+
+    def play(env, task, protocol, k, seed, initial, layout):
+        noisy = is_noisy(k, cfg.noisy_fraction)
+        ep = Episode(suite, task_id, task.language, seed, cfg.noise if noisy else 0.0, layout.names, initial)
+        policy = ScriptedPolicy()
+        policy.reset(task.language, seed, suite=suite)
+        rng = np.random.default_rng(seed)
+        for _ in range(protocol.max_steps_for(suite)):
+            obs = env.observation(task.language, privileged=True)
+            action = np.asarray(policy.act(obs), dtype=np.float64)
+            executed = action.copy()
+            if noisy:
+                executed[:6] = np.clip(executed[:6] + rng.normal(0.0, cfg.noise, 6), -1.0, 1.0)
+            ep.add(state_features(env.scene), token_features(env.scene, layout), action, executed)
+            env.step(executed)
+            if env.success():
+                counts["kept_noisy"] += int(noisy)
+                return ep
+        return None
+
+    seeds = [demo_seed(suite, task_id, k, cfg.seed) for k in range(cfg.scenes)]
+    counts = {"played_noisy": sum(is_noisy(k, cfg.noisy_fraction) for k in range(cfg.scenes)), "kept_noisy": 0}
+    kept = play_sampled_scenes(suite, task_id, seeds, play, counts, protocol_name=cfg.protocol, sim=cfg.sim)
     return kept, counts
 
 
@@ -137,29 +157,37 @@ def _collect_one(args):
     return args[:2], collect_task(*args)
 
 
-def collect(root, suites: list[str], cfg: CollectConfig, workers: int = 2, progress=None) -> dict:
-    """Collect every task of ``suites`` into the data set at ``root``; returns the collection summary."""
+def collect_into(root, jobs: list[tuple], worker, count_keys: tuple[str, ...], workers: int, progress=None) -> dict:
+    """Run ``worker`` over (suite, task_id, cfg) jobs in pinned processes, writing their episodes
+    into a new data set at ``root`` in job order; returns the summary's per-task counts, totals
+    and seconds (the caller adds its own fields and closes ``summary["writer"]``)."""
     from bridgelang.demos.dataset import DatasetWriter
-    from bridgelang.envs.suites import tasks
 
-    jobs = [(s, t.task_id, cfg) for s in suites for t in tasks(s)]
     writer, per_task, start = DatasetWriter(root), {}, time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers, initializer=_pin_worker) as pool:
-        for (suite, task_id), (episodes, counts) in pool.map(_collect_one, jobs):
+        for (suite, task_id), (episodes, counts) in pool.map(worker, jobs):
             for ep in episodes:
                 writer.write(ep)
             per_task[f"{suite}-t{task_id:02d}"] = counts
             if progress is not None:
                 progress(suite, task_id, counts)
-    totals = {k: sum(c[k] for c in per_task.values()) for k in ("played", "kept", "failed", "refused", "errors",
-                                                                  "played_noisy", "kept_noisy", "frames",
-                                                                  "equal_to_eval_state")}
+    totals = {k: sum(c[k] for c in per_task.values()) for k in count_keys}
     totals["min_distance_to_eval"] = min(c["min_distance_to_eval"] for c in per_task.values())
-    summary = {"config": cfg.__dict__, "suites": suites, "workers": workers,
-               "seconds": round(time.perf_counter() - start, 1), "totals": totals, "per_task": per_task}
+    return {"writer": writer, "seconds": round(time.perf_counter() - start, 1), "totals": totals, "per_task": per_task}
+
+
+def collect(root, suites: list[str], cfg: CollectConfig, workers: int = 2, progress=None) -> dict:
+    """Collect every task of ``suites`` into the data set at ``root``; returns the collection summary."""
+    from bridgelang.envs.suites import tasks
+
+    jobs = [(s, t.task_id, cfg) for s in suites for t in tasks(s)]
+    run = collect_into(root, jobs, _collect_one, ("played", "kept", "failed", "refused", "errors", "played_noisy",
+                                                  "kept_noisy", "frames", "equal_to_eval_state"), workers, progress)
+    writer = run.pop("writer")
+    summary = {"config": cfg.__dict__, "suites": suites, "workers": workers, "seconds": run["seconds"],
+               "totals": run["totals"], "per_task": run["per_task"]}
     writer.close(summary)
     return summary
-
 
 
 def _pin_worker() -> None:

@@ -28,13 +28,12 @@ kept only if the expert then completes the task within the step limit.
 from __future__ import annotations
 
 import hashlib
-import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from bridgelang.demos.collect import EVAL_STATE_TOLERANCE, distance_to_eval_states
-from bridgelang.demos.dataset import MAX_TOKENS, Episode
+from bridgelang.demos.collect import collect_into, play_sampled_scenes
+from bridgelang.demos.dataset import Episode
 
 
 def recovery_seed(suite: str, task_id: int, k: int, seed: int) -> int:
@@ -96,91 +95,49 @@ class SwitchRule:
 
 def recover_task(suite: str, task_id: int, cfg: RecoveryConfig) -> tuple[list[Episode], dict]:
     """Play ``cfg.scenes`` sampled scenes of one task with a takeover each; (kept episodes, counts)."""
-    from bridgelang.envs import runtime
-
-    runtime.prepare()
-    from bridgelang.core.errors import Refusal
-    from bridgelang.envs.libero_env import LiberoEnv
-    from bridgelang.envs.protocol import SETTLE_ACTION, get_protocol
-    from bridgelang.envs.suites import get_task, init_states
-    from bridgelang.policies.learned.features import Layout, state_features, token_features
+    from bridgelang.policies.learned.features import state_features, token_features
     from bridgelang.policies.learned.policy import LearnedStatePolicy
     from bridgelang.policies.scripted.policy import ScriptedPolicy
 
-    protocol, task = get_protocol(cfg.protocol), get_task(suite, task_id)
-    limit = protocol.max_steps_for(suite)
     learner = LearnedStatePolicy(checkpoint=cfg.checkpoint, replan=cfg.replan)
-    counts = {k: 0 for k in COUNTS} | {"min_distance_to_eval": float("inf")}
-    eval_states = np.asarray(init_states(suite, task_id))
-    kept: list[Episode] = []
-    start = time.perf_counter()
-    env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=cfg.sim)
-    try:
-        for k in range(cfg.scenes):
-            seed = recovery_seed(suite, task_id, k, cfg.seed)
-            counts["played"] += 1
-            try:
-                initial = env.reset_sampled(seed)
-                distance = distance_to_eval_states(initial, eval_states)
-                counts["min_distance_to_eval"] = min(counts["min_distance_to_eval"], distance)
-                if distance < EVAL_STATE_TOLERANCE:
-                    counts["equal_to_eval_state"] += 1
-                    continue
-                for _ in range(protocol.settle_steps):
-                    env.step(SETTLE_ACTION)
-                layout = Layout.of(env.scene)
-                if len(layout.tokens) > MAX_TOKENS:
-                    raise ValueError(f"{task.key} has {len(layout.tokens)} tokens, more than {MAX_TOKENS}")
-                rng = np.random.default_rng(seed)
-                rule = SwitchRule(int(rng.integers(cfg.earliest, max(cfg.earliest + 1, int(cfg.latest_fraction * limit)))),
-                                  after_let_go=cfg.resume)
-                learner.reset(task.language, seed, suite=suite)
-                step, reason, outcome = 0, None, None
-                while step < limit and reason is None:
-                    action = learner.act(env.observation(task.language, privileged=True))
-                    env.step(action)
-                    step += 1
-                    if env.success():
-                        outcome = "learner_succeeded"
-                        break
-                    reason = rule.update(env.scene, step, action)
-                    if rule.let_go and not cfg.resume:
-                        outcome = "learner_let_go"
-                        break
-                if reason is None:
-                    counts[outcome or "no_switch"] += 1
-                    continue
-                counts[f"switched_{reason}"] += 1
-                ep = Episode(suite, task_id, task.language, seed, 0.0, layout.names, initial,
-                             extra={"source": "recovery", "switch_step": step, "switch_reason": reason})
-                expert = ScriptedPolicy(resume=cfg.resume)
-                expert.reset(task.language, seed, suite=suite)
-                success = False
-                for _ in range(limit - step):
-                    action = np.asarray(expert.act(env.observation(task.language, privileged=True)), dtype=np.float64)
-                    ep.add(state_features(env.scene), token_features(env.scene, layout), action, action)
-                    env.step(action)
-                    if env.success():
-                        success = True
-                        break
-            except Refusal:
-                counts["refused"] += 1
-                continue
-            except Exception as exc:  # noqa: BLE001 - a broken scene is counted and the env rebuilt
-                counts["errors"] += 1
-                counts.setdefault("first_error", f"{type(exc).__name__}: {exc}"[:300])
-                env.close()
-                env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=cfg.sim)
-                continue
-            if success:
-                kept.append(ep)
-                counts["kept"] += 1
-                counts["frames"] += len(ep)
-            else:
-                counts["failed"] += 1
-    finally:
-        env.close()
-    counts["seconds"] = round(time.perf_counter() - start, 1)
+    counts = {k: 0 for k in COUNTS}
+
+    def play(env, task, protocol, k, seed, initial, layout):
+        limit = protocol.max_steps_for(suite)
+        rng = np.random.default_rng(seed)
+        rule = SwitchRule(int(rng.integers(cfg.earliest, max(cfg.earliest + 1, int(cfg.latest_fraction * limit)))),
+                          after_let_go=cfg.resume)
+        learner.reset(task.language, seed, suite=suite)
+        step, reason, outcome = 0, None, None
+        while step < limit and reason is None:
+            action = learner.act(env.observation(task.language, privileged=True))
+            env.step(action)
+            step += 1
+            if env.success():
+                outcome = "learner_succeeded"
+                break
+            reason = rule.update(env.scene, step, action)
+            if rule.let_go and not cfg.resume:
+                outcome = "learner_let_go"
+                break
+        if reason is None:
+            counts[outcome or "no_switch"] += 1
+            return False
+        counts[f"switched_{reason}"] += 1
+        ep = Episode(suite, task_id, task.language, seed, 0.0, layout.names, initial,
+                     extra={"source": "recovery", "switch_step": step, "switch_reason": reason})
+        expert = ScriptedPolicy(resume=cfg.resume)
+        expert.reset(task.language, seed, suite=suite)
+        for _ in range(limit - step):
+            action = np.asarray(expert.act(env.observation(task.language, privileged=True)), dtype=np.float64)
+            ep.add(state_features(env.scene), token_features(env.scene, layout), action, action)
+            env.step(action)
+            if env.success():
+                return ep
+        return None
+
+    seeds = [recovery_seed(suite, task_id, k, cfg.seed) for k in range(cfg.scenes)]
+    kept = play_sampled_scenes(suite, task_id, seeds, play, counts, protocol_name=cfg.protocol, sim=cfg.sim)
     return kept, counts
 
 
@@ -190,29 +147,17 @@ def _recover_one(args):
 
 def collect_recovery(root, suites: list[str], cfg: RecoveryConfig, workers: int = 2, progress=None) -> dict:
     """Recovery episodes for every task of ``suites`` into the data set at ``root``; the summary."""
-    from concurrent.futures import ProcessPoolExecutor
+    from pathlib import Path
 
-    from bridgelang.demos.collect import _pin_worker
-    from bridgelang.demos.dataset import DatasetWriter
     from bridgelang.envs.suites import tasks
     from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED, sha256
 
     checkpoint = NAMED.get(cfg.checkpoint) or cfg.checkpoint or str(DEFAULT)
     jobs = [(s, t.task_id, cfg) for s in suites for t in tasks(s)]
-    writer, per_task, start = DatasetWriter(root), {}, time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers, initializer=_pin_worker) as pool:
-        for (suite, task_id), (episodes, counts) in pool.map(_recover_one, jobs):
-            for ep in episodes:
-                writer.write(ep)
-            per_task[f"{suite}-t{task_id:02d}"] = counts
-            if progress is not None:
-                progress(suite, task_id, counts)
-    totals = {k: sum(c[k] for c in per_task.values()) for k in COUNTS}
-    totals["min_distance_to_eval"] = min(c["min_distance_to_eval"] for c in per_task.values())
-    from pathlib import Path
-
+    run = collect_into(root, jobs, _recover_one, COUNTS, workers, progress)
+    writer = run.pop("writer")
     summary = {"kind": "recovery (expert takeover from the learner's states)", "config": asdict(cfg),
                "learner_weights_sha256": sha256(Path(checkpoint) / "model.pt"), "suites": suites, "workers": workers,
-               "seconds": round(time.perf_counter() - start, 1), "totals": totals, "per_task": per_task}
+               **run}
     writer.close(summary)
     return summary
