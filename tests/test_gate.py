@@ -264,3 +264,22 @@ def test_the_informational_gate_writes_no_missing_baseline(tmp_path):
     result = gate_run(write_run(tmp_path, "first", usual), baselines, write_missing=False)
     assert not result.missing and not (baselines / "recorded").exists()
     assert any("no baseline of this configuration" in n for n in result.notes)
+
+
+def test_the_recovery_checkpoints_four_suite_table_counts_the_recorded_baselines_episodes():
+    """The committed table and the recorded baseline of the same 2,000 episodes must agree, task by
+    task: a table regenerated from other runs, or a baseline updated without its table, fails here."""
+    root = Path(__file__).resolve().parents[1] / "baselines"
+    table = json.loads((root / "learned-state-recovery-none-4suites-i00-49.json").read_text())
+    counted: dict = {}
+    for path in sorted((root / "recorded").glob("learned-state__scene__none__*__3ad2c2f271ea.json")):
+        doc = bl.read_baseline(path)
+        assert doc["config"]["policy_options"] == {"checkpoint": "recovery"}, path.name
+        for e in doc["episodes"]:
+            key = (doc["config"]["suite"], e["task_id"])
+            wins, trials = counted.get(key, (0, 0))
+            counted[key] = (wins + bool(e["success"]), trials + 1)
+    assert len(counted) == 40
+    tabled = {(t["suite"], t["task_id"]): (t["successes"], t["trials"]) for t in table["tasks"]}
+    assert tabled == counted
+    assert {trials for _, trials in counted.values()} == {50}
