@@ -17,27 +17,37 @@ from __future__ import annotations
 
 import json
 import os
-import time
 from pathlib import Path
 
 import pytest
 
-from bridgelang.core.config import DEFAULT_EPISODES, DEFAULT_SEED, BenchConfig, key_values
+from bridgelang.analysis import baselines as bl
+from bridgelang.analysis import summary
+from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS
+from bridgelang.analysis.gate import GateSettings, gate_run, save_gate
+from bridgelang.core.case import DEFAULT_SEED, MAIN_SUITES
 from bridgelang.core.errors import BackendUnavailable
-from bridgelang.core.record import versions
-from bridgelang.envs.protocol import DEFAULT_SIM, SIM_PATHS
-from bridgelang.envs.suites import MAIN_SUITES, n_init_states, tasks
-from bridgelang.registry import UnknownNameError
-from bridgelang.runner.store import (
+from bridgelang.core.run import RunMeta
+from bridgelang.core.store import (
     RECORDS,
-    git_commit,
     new_run_id,
     read_meta,
     read_records,
+    read_run,
     recorded_case_ids,
     repair_torn_tail,
     write_meta,
 )
+from bridgelang.envs import runtime
+from bridgelang.envs.protocol import DEFAULT_SIM, SIM_PATHS
+from bridgelang.envs.suites import n_init_states, tasks
+from bridgelang.policies import POLICIES
+from bridgelang.registry import UnknownNameError
+from bridgelang.runner.config import DEFAULT_EPISODES, BenchConfig, key_values, resumed
+from bridgelang.runner.replay import replay_run
+from bridgelang.runner.video import live_video_lines
+from bridgelang.runner.session import BenchSession, build_policy
+from bridgelang.runner.shards import parse_shard, shard_cases
 
 RUN_ID_KEY = "bridgelang_run_id"
 VIDEO_CHOICES = ("none", "failures", "all")
@@ -107,19 +117,17 @@ def pytest_configure(config):
     bench = _bench_config(config)
     if _is_worker(config):
         config._bridgelang_run_id = config.workerinput[RUN_ID_KEY]
-        from bridgelang.envs.runtime import pin_worker_to_core
-
-        pin_worker_to_core(os.environ.get("PYTEST_XDIST_WORKER", ""))
+        index = runtime.xdist_worker_index(os.environ.get("PYTEST_XDIST_WORKER", ""))
+        if index is not None:
+            runtime.pin_to_core(index)
         return
-    _check_health(bench)
+    bench = config._bridgelang_bench = bench.with_served(_check_health(bench))
     resume = config.getoption("--resume")
     config._bridgelang_run_id = resume or config.getoption("--run-id") or new_run_id()
     run_dir = _run_dir(config)
     if resume:
-        meta = _resumable(run_dir, bench)
+        meta = resumed(_resumable(run_dir, bench), tuple(config.invocation_params.args))
         config._bridgelang_resumed = len(recorded_case_ids(run_dir))  # the controller collects nothing under xdist
-        meta.setdefault("resumed", []).append({"at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "commit": git_commit(),
-                                               "args": list(config.invocation_params.args)})
     else:
         if (run_dir / RECORDS).exists():
             raise pytest.UsageError(f"run {config._bridgelang_run_id} already has records in {run_dir}; "
@@ -128,39 +136,34 @@ def pytest_configure(config):
     write_meta(run_dir, meta)
 
 
-def _new_meta(config, bench: BenchConfig) -> dict:
-    from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS
-    from bridgelang.envs.protocol import get_protocol
-
+def _new_meta(config, bench: BenchConfig) -> RunMeta:
     cache = config.getoption("--plan-cache")
-    return {"run_id": config._bridgelang_run_id, "commit": git_commit(), "config": bench.as_record(),
-            "run_config": bench.run.as_record(), "config_hash": bench.run.hash,
-            "seeding": get_protocol(bench.protocol).seeding, "sim": bench.run.sim, "shard": config.getoption("--shard"),
-            "plan_cache": None if cache == "off" else cache, "versions": versions(),
-            "failure_mode_thresholds": DEFAULT_THRESHOLDS.as_record(), "args": list(config.invocation_params.args)}
+    return bench.run_meta(config._bridgelang_run_id, shard=config.getoption("--shard"),
+                          plan_cache=None if cache == "off" else cache, args=tuple(config.invocation_params.args),
+                          failure_mode_thresholds=DEFAULT_THRESHOLDS.as_record())
 
 
-def _resumable(run_dir: Path, bench: BenchConfig) -> dict:
+def _resumable(run_dir: Path, bench: BenchConfig) -> RunMeta:
     try:
         meta = read_meta(run_dir)
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, ValueError) as exc:
         raise pytest.UsageError(f"--resume: {exc}") from None
-    if meta.get("config_hash") != bench.run.hash:
-        changed = bench.run.differences(meta.get("run_config") or {})
-        raise pytest.UsageError(f"--resume {meta.get('run_id')}: the configuration changed (config hash "
-                                f"{meta.get('config_hash')} -> {bench.run.hash}): " + "; ".join(changed))
+    if meta.config_hash != bench.run.hash:
+        changed = bench.run.differences(meta.run_config or {})
+        raise pytest.UsageError(f"--resume {meta.run_id}: the configuration changed (config hash "
+                                f"{meta.config_hash} -> {bench.run.hash}): " + "; ".join(changed))
     if repair_torn_tail(run_dir / RECORDS):
         print(f"resume: cut a torn last line off {run_dir / RECORDS} (the run was killed while writing it)")
     return meta
 
 
-def _check_health(bench: BenchConfig) -> None:
-    """A dead backend fails the run here, with its message, instead of every episode."""
-    from bridgelang.runner.session import build_policy
-
+def _check_health(bench: BenchConfig) -> dict:
+    """A dead backend fails the run here, with its message, instead of every episode. Returns
+    what the policy's server said it hosts (the config hash names it)."""
     policy = build_policy(bench.run)
     try:
         policy.health()
+        return dict(getattr(policy, "served", {}) or {})
     except BackendUnavailable as exc:
         raise pytest.UsageError(f"policy {bench.policy!r} is not available: {exc}") from None
     finally:
@@ -178,8 +181,6 @@ def pytest_generate_tests(metafunc):
         cases = bench.cases(lambda s: len(tasks(s)))
         shard = metafunc.config.getoption("--shard")
         if shard:
-            from bridgelang.runner.shards import parse_shard, shard_cases
-
             try:
                 cases = shard_cases(cases, *parse_shard(shard))
             except ValueError as exc:
@@ -215,8 +216,6 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(scope="session")
 def bench_session(pytestconfig):
-    from bridgelang.runner.session import BenchSession
-
     cache = pytestconfig.getoption("--plan-cache")
     session = BenchSession(_bench_config(pytestconfig), pytestconfig._bridgelang_run_id,
                            Path(pytestconfig.getoption("--reports-dir")), None if cache == "off" else Path(cache),
@@ -239,9 +238,6 @@ def pytest_sessionfinish(session, exitstatus):
             session.exitstatus = pytest.ExitCode.TESTS_FAILED
         return
     if config.getoption("--video") != "none":
-        from bridgelang.policies import POLICIES
-        from bridgelang.runner.replay import live_video_lines, replay_run
-
         if POLICIES.factory(_bench_config(config).policy).info.needs_cameras:  # filmed while played
             config._bridgelang_videos = live_video_lines(run_dir)
         else:
@@ -250,10 +246,6 @@ def pytest_sessionfinish(session, exitstatus):
 
 
 def _gate(session, config, run_dir: Path) -> None:
-    from bridgelang.analysis import baselines as bl
-    from bridgelang.analysis.gate import GateSettings, gate_run, save_gate
-    from bridgelang.runner.store import read_run
-
     enforce, regen = config.getoption("--gate"), config.getoption("--force-regen")
     baselines_dir, against = Path(config.getoption("--baselines-dir")), config.getoption("--gate-against")
     if not (enforce or regen):
@@ -275,8 +267,6 @@ def _gate(session, config, run_dir: Path) -> None:
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     if _is_worker(config):
         return
-    from bridgelang.analysis import summary
-
     path = _run_dir(config) / RECORDS
     if not path.exists():
         return

@@ -50,7 +50,9 @@ def bare(text: str) -> str:
 
 def pipeline(text: str) -> str:
     result = parse_lenient(text)
-    return fuse("put the bowl on the plate", "cleaned", result.plan) if result.plan else clean_plan(Plan())
+    if not result.plan:
+        return clean_plan(Plan())
+    return fuse("put the bowl on the plate", "cleaned", result.plan, clean_plan(result.plan))
 
 
 def main() -> None:

@@ -82,7 +82,7 @@ class Instrumented:
 
 
 def _session(path: str, arm: str, out: Path, epsilon: float):
-    from bridgelang.core.config import RunConfig
+    from bridgelang.runner.config import RunConfig
     from bridgelang.runner.session import BenchSession
 
     session = BenchSession(RunConfig(policy="scripted", planner="none", sim=path), arm, out)
@@ -310,8 +310,8 @@ def main() -> None:
         print(doc["summary"])
         return
     from bridgelang.core.record import EpisodeRecord
+    from bridgelang.core.store import RECORDS, append_record, write_meta
     from bridgelang.envs.protocol import check_sim
-    from bridgelang.runner.store import RECORDS, append_record, write_meta
 
     a.suites = [s.strip() for s in a.suites.split(",") if s.strip()]
     a.tasks = None if a.tasks is None else _ints(a.tasks)
@@ -353,7 +353,7 @@ def main() -> None:
     results.sort(key=lambda r: r["case"])
     summary = _summary(results, a)
     from bridgelang.core.record import versions
-    from bridgelang.runner.store import git_commit
+    from bridgelang.core.store import git_commit
 
     doc = {"args": {k: (sorted(v) if isinstance(v, set) else v) for k, v in vars(a).items()}, "argv": sys.argv[1:],
            "commit": git_commit(), "versions": versions(), "wall_s": time.perf_counter() - start, "results": results, "summary": summary}

@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 
 def play(workers: int, args, reports: str) -> dict:
-    from bridgelang.runner.store import read_records
+    from bridgelang.core.store import read_records
 
     run_id = f"workers-{workers}"
     selector = " or ".join(f"{args.suite}-t{t:02d}-" for t in args.task_ids)

@@ -1,7 +1,10 @@
-"""Name -> backend registries with lazy "module:attr" targets.
+"""Name -> backend registries with lazy "module:attr" targets and typed options.
 
 Backends are chosen by name (``--policy scripted``); the module that implements one is
-imported only when it is built, so listing names never drags in MuJoCo or torch.
+imported only when it is needed, so listing names never drags in MuJoCo or torch (a backend
+module imports its heavy packages inside the functions that use them). Every backend class has
+``Options``, a frozen dataclass of its options (``bridgelang.options``): ``options(name, given)``
+coerces and checks them before anything is built, and ``build`` builds with them.
 """
 
 from __future__ import annotations
@@ -10,6 +13,8 @@ import difflib
 import importlib
 from dataclasses import dataclass, field
 from typing import Any, Callable
+
+from bridgelang import options as opts
 
 
 class UnknownNameError(ValueError):
@@ -53,5 +58,14 @@ class Registry:
         module_name, _, attr = target.partition(":")
         return getattr(importlib.import_module(module_name), attr)
 
+    def options_class(self, name: str) -> type:
+        return getattr(self.factory(name), "Options", opts.NoOptions)
+
+    def options(self, name: str, given: dict | None = None):
+        """``name``'s options object from ``given`` (strings or values); an unknown key or a value
+        of the wrong type is an ``OptionError`` naming the backend, the key and the value."""
+        return opts.coerce(self.options_class(name), given, f"{self.kind} {name!r}")
+
     def build(self, name: str, **options: Any) -> Any:
-        return self.factory(name)(**options)
+        checked = self.options(name, options)
+        return self.factory(name)(**opts.filled(checked))

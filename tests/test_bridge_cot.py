@@ -6,78 +6,19 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from bridgelang.cot.build import BuildConfig, Builder, check, frame_index, review_sample
+from bridgelang.cot.build import BuildConfig, check, frame_index, review_sample
 from bridgelang.cot.readers import BridgeRawReader, read_instruction
 from bridgelang.cot.review import summarise
-from bridgelang.planners import PlannerInfo
-from bridgelang.planners.cache import PlanCache
-from bridgelang.planners.result import config_hash, result_from_text
-
-GOOD = ("<objects> black_bowl:black:1 plate:white:1 </objects> <relations> black_bowl:near:plate </relations> "
-        "<subgoals> 1:grasp black_bowl 2:place black_bowl on plate </subgoals>")
-TASKS = ["put the bowl on the plate", "open the drawer", "wipe the table", "move the pot to the left"]
-
-
-class _Bomb:
-    """Unpickling this writes a marker: the reader must never unpickle BridgeData's .pkl files."""
-
-    def __init__(self, marker):
-        self.marker = marker
-
-    def __reduce__(self):
-        return (Path.write_text, (Path(self.marker), "unpickled"))
-
-
-def make_tree(root: Path, n: int = 14, frames: int = 5) -> Path:
-    """A small tree in BridgeData V2's raw layout, with an empty instruction and a poisoned pickle."""
-    from PIL import Image
-
-    rng = np.random.default_rng(0)
-    for i in range(n):
-        traj = root / "toykitchen1" / f"task{i % 3}" / "2023-01-01" / "raw" / "traj_group0" / f"traj{i}"
-        for cam in ("images0", "images1"):
-            (traj / cam).mkdir(parents=True)
-            for k in range(frames):
-                Image.fromarray(rng.integers(0, 255, (24, 32, 3), dtype=np.uint8)).save(traj / cam / f"im_{k}.jpg")
-        task = "" if i == 3 else TASKS[i % len(TASKS)]
-        (traj / "lang.txt").write_text(f"{task}\nconfidence: 1\n")
-        (traj / "obs_dict.pkl").write_bytes(pickle.dumps(_Bomb(root / "UNPICKLED")))
-    return root
-
-
-class StandinTeacher:
-    """A stand-in teacher (not a model): a valid plan for most tasks, and the failures a real
-    teacher makes for the others, so every drop path is exercised."""
-
-    info = PlannerInfo("standin-teacher", "standin", needs_image=True, description="stand-in teacher for tests")
-    config_hash = config_hash({"planner": "standin-teacher"})
-
-    def __init__(self, delay_s: float = 0.0):
-        self.delay_s, self.calls = delay_s, 0
-
-    def plan(self, image, task, scene=None):
-        self.calls += 1
-        time.sleep(self.delay_s)
-        text = {"open the drawer": GOOD.replace("</objects>", ""),  # structure: a tag missing
-                "wipe the table": GOOD.replace("2:place black_bowl on plate", "2:place sponge_blue on plate"),  # QC
-                "move the pot to the left": "I cannot see a pot."}.get(task, GOOD)  # degenerate
-        assert image is not None and image.shape == (24, 32, 3)
-        return result_from_text(text, planner_id=self.info.name, config_hash=self.config_hash, latency_s=0.0)
-
-
-def _build(tree, out, teacher=None, **kw):
-    teacher = PlanCache(teacher or StandinTeacher(), Path(out) / "teacher_cache.sqlite")
-    return Builder(BridgeRawReader(tree), teacher, out, BuildConfig(seed=0), **kw).run()
+from bridgelang.planners.result import result_from_text
+from tests.factories import GOOD, TASKS, StandinTeacher, build_dataset, make_tree
 
 
 def test_the_reader_takes_frames_and_instructions_and_never_unpickles(tmp_path):
@@ -99,7 +40,7 @@ def test_a_frame_is_sampled_per_episode_with_the_seed():
 
 def test_build_writes_records_reasons_a_card_and_a_review_sheet(tmp_path):
     tree, out = make_tree(tmp_path / "bridge"), tmp_path / "cot"
-    summary = _build(tree, out)
+    summary = build_dataset(tree, out)
     assert (summary["episodes"], summary["kept"], summary["dropped"]) == (14, 4, 10)
     assert summary["reasons"] == {"structure:TAG_COUNT": 4, "qc:subgoal_names_unlisted_object:sponge_blue": 3,
                                   "degenerate:no_plan": 2, "empty_instruction": 1}
@@ -115,7 +56,7 @@ def test_build_writes_records_reasons_a_card_and_a_review_sheet(tmp_path):
 
 def test_review_verdicts_are_read_back_and_summarised(tmp_path):
     tree, out = make_tree(tmp_path / "bridge", n=40), tmp_path / "cot"
-    _build(tree, out)
+    build_dataset(tree, out)
     sample = [r["id"] for r in review_sample(out, BuildConfig(seed=0, review_fraction=0.2))]
     assert len(sample) == 2 and sample == [r["id"] for r in review_sample(out, BuildConfig(seed=0, review_fraction=0.2))]
     verdicts = tmp_path / "verdicts.json"
@@ -160,15 +101,15 @@ def test_qc_accepts_other_wordings_of_a_listed_name_and_nothing_else(name, named
 _CHILD = """
 import sys
 sys.path.insert(0, {root!r})
-from tests.test_bridge_cot import _build, StandinTeacher
-_build({tree!r}, {out!r}, StandinTeacher(delay_s=0.15), batch=2)
+from tests.factories import StandinTeacher, build_dataset
+build_dataset({tree!r}, {out!r}, StandinTeacher(delay_s=0.15), batch=2)
 """
 
 
 def test_a_build_killed_midway_resumes_to_the_uninterrupted_result(tmp_path):
     tree = make_tree(tmp_path / "bridge", n=16)
     whole = tmp_path / "whole"
-    _build(tree, whole)
+    build_dataset(tree, whole)
     part = tmp_path / "part"
     root = str(Path(__file__).resolve().parents[1])
     child = subprocess.Popen([sys.executable, "-c", _CHILD.format(root=root, tree=str(tree), out=str(part))],
@@ -180,7 +121,7 @@ def test_a_build_killed_midway_resumes_to_the_uninterrupted_result(tmp_path):
     child.wait()
     assert 6 <= _done(part) < 16  # killed in the middle
     teacher = StandinTeacher()
-    summary = _build(tree, part, teacher)
+    summary = build_dataset(tree, part, teacher)
     assert summary["resumed_past"] >= 6 and teacher.calls <= 16 - 6
     assert _rows(part) == _rows(whole)
 
@@ -204,13 +145,13 @@ def test_a_teacher_served_over_loopback_its_nonsense_dropped_and_counted(tmp_pat
     pytest.importorskip("openai")
     from bridgelang.planners.openai_chat import OpenAIPlanner
     from tests import tiny_qwen
-    from tests.test_planners import start_server, stop_server
+    from tests.factories import start_server, stop_server
 
     model = tiny_qwen.build(tmp_path / "tiny")
     proc, url = start_server(model)
     try:
         tree, out = make_tree(tmp_path / "bridge", n=6), tmp_path / "cot"
-        summary = _build(tree, out, OpenAIPlanner(base_url=url, model="tiny", max_tokens=24, concurrency=2))
+        summary = build_dataset(tree, out, OpenAIPlanner(base_url=url, model="tiny", max_tokens=24, concurrency=2))
     finally:
         stop_server(proc)
     assert summary["episodes"] == 6 and summary["kept"] == 0
@@ -223,7 +164,7 @@ def test_recheck_applies_the_current_checks_to_a_finished_build_without_the_teac
     from bridgelang.cot import build
 
     tree, out = make_tree(tmp_path / "bridge"), tmp_path / "cot"
-    _build(tree, out)  # 4 kept; sponge_blue dropped by QC 3 times, and other drops
+    build_dataset(tree, out)  # 4 kept; sponge_blue dropped by QC 3 times, and other drops
     monkeypatch.setattr(build, "PACKAGING", build.PACKAGING + ("blue",))  # a QC that now accepts sponge_blue ...
     monkeypatch.setattr(build, "listed_forms", lambda plan: {o.name for o in plan.objects} | {"sponge"})  # ... as a sponge
     assert main(["dataset", "recheck", "--out", str(out)]) == 0

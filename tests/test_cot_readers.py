@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridgelang.cli import _cot_reader, build_parser
+from bridgelang.cli import build_parser
+from bridgelang.cli.datasets import reader_of
 from bridgelang.cot.build import BuildConfig, Builder, frame_index
 from bridgelang.cot.tfrecord import TFRecordError, crc32c, example_features, records
 from bridgelang.planners import PlannerInfo
@@ -48,7 +49,7 @@ class StandinTeacher:
 
 
 def reader(*argv):
-    return _cot_reader(build_parser().parse_args(["dataset", "build", "--out", "unused", *argv]))
+    return reader_of(build_parser().parse_args(["dataset", "build", "--out", "unused", *argv]))
 
 
 # --- TFRecord and tf.train.Example, without TensorFlow --------------------------------------------

@@ -15,7 +15,7 @@ pytest.importorskip("transformers")
 
 from bridgelang.cot.train import Example, TrainConfig, Trainer, parse_weights, token_weights, weighted_loss  # noqa: E402
 from tests import tiny_qwen  # noqa: E402
-from tests.test_bridge_cot import _build, make_tree  # noqa: E402
+from tests.factories import build_dataset, make_tree  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +26,7 @@ def tiny_model(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def data(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("cot")
-    _build(make_tree(root / "bridge", n=12), root / "data")  # a stand-in teacher: 4 kept records
+    build_dataset(make_tree(root / "bridge", n=12), root / "data")  # a stand-in teacher: 4 kept records
     return root / "data"
 
 

@@ -35,13 +35,12 @@ def suite_params():
 def play(env, suite: str, task_id: int, init_state: int) -> str:
     from bridgelang.envs.protocol import get_protocol
     from bridgelang.policies.scripted.policy import ScriptedPolicy
-    from bridgelang.runner.rollout import run_episode
-    from tests.test_stats_results import record
+    from tests.factories import play
 
     protocol = dataclasses.replace(get_protocol("openvla"), max_steps=dict.fromkeys(get_protocol("openvla").max_steps, STEPS))
     task = tasks(suite)[task_id]
-    rec = run_episode(env, ScriptedPolicy(), record(suite=suite, task_id=task_id, init_state=init_state,
-                                                    instruction=task.language, max_steps=STEPS), protocol)
+    rec = play(env, ScriptedPolicy(), suite=suite, task_id=task_id, init_state=init_state, instruction=task.language,
+               max_steps=STEPS, protocol=protocol)
     assert rec.status != "error", rec.error
     return rec.trajectory_hash
 

@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.factories import play
+
 pytestmark = pytest.mark.sim
 ROOT = Path(__file__).resolve().parents[1]
 FAST = ["-k", "libero_goal-t01 or libero_goal-t08", "--suites", "libero_goal", "--modes", "none,cleaned",
@@ -29,7 +31,7 @@ def bench(tmp_path, *args, run_id=None, timeout=600, popen=False):
 
 
 def records(run_dir: Path) -> dict:
-    from bridgelang.runner.store import read_records
+    from bridgelang.core.store import read_records
 
     return {r.case_id: r for r in read_records(run_dir / "episodes.jsonl")}
 
@@ -73,7 +75,7 @@ def test_resume_refuses_a_changed_configuration_naming_what_changed(tmp_path, wh
     assert out.returncode == 0
     again = bench(tmp_path, *FAST, "--resume", "r", "--policy-option", "disabled_skills=place", timeout=120)
     assert again.returncode != 0 and "the configuration changed" in again.stderr
-    assert "policy_options: {} -> {'disabled_skills': 'place'}" in again.stderr
+    assert "policy option disabled_skills: [] -> ['place']" in again.stderr
     reuse = bench(tmp_path, *FAST, run_id="r", timeout=120)
     assert reuse.returncode != 0 and "already has records" in reuse.stderr and "--resume r" in reuse.stderr
 
@@ -93,12 +95,13 @@ def test_two_shards_launched_locally_merge_into_the_unsharded_run(tmp_path, whol
 
 
 def test_merge_refuses_mixed_configurations_and_conflicting_outcomes(tmp_path, whole):
+    from bridgelang.core.run import RunMeta
+    from bridgelang.core.store import append_record, write_meta
     from bridgelang.runner.merge import MergeError, merge_runs
-    from bridgelang.runner.store import append_record, write_meta
 
     def run(name, recs, digest="h1"):
         d = tmp_path / name
-        write_meta(d, {"run_id": name, "config_hash": digest, "config": {}, "run_config": {}})
+        write_meta(d, RunMeta(run_id=name, config_hash=digest, run_config={}))
         for r in recs:
             append_record(d / "episodes.jsonl", r)
         return d
@@ -144,12 +147,8 @@ def test_no_registered_non_privileged_policy_receives_an_object_pose():
     nothing in its observation (any field, any key) carries an object's pose."""
     from bridgelang.core.observation import Observation
     from bridgelang.envs.libero_env import LiberoEnv
-    from bridgelang.envs.protocol import get_protocol
     from bridgelang.envs.suites import get_task
     from bridgelang.policies import POLICIES
-    from bridgelang.runner.rollout import run_episode
-    from tests.test_stats_results import record
-
     with LiberoEnv(get_task("libero_goal", 8), cameras=True, camera_size=64) as env:
         for name in POLICIES.names():
             policy, seen = POLICIES.build(name, **NEEDS_BACKEND.get(name, {})), []
@@ -159,8 +158,7 @@ def test_no_registered_non_privileged_policy_receives_an_object_pose():
             if name in NEEDS_BACKEND:  # no server or checkpoint to reset against
                 policy.reset = lambda instruction, seed, suite="": None
             policy.act = lambda obs, act=act: (seen.append(obs), act(obs))[1]
-            rec = run_episode(env, policy, record(task_id=8, instruction="put the bowl on the plate", max_steps=3),
-                              get_protocol("openvla"))
+            rec = play(env, policy, task_id=8, instruction="put the bowl on the plate", max_steps=3)
             assert rec.status == "ok" and len(seen) == 3, (name, rec.error)
             poses = [env.scene.pos(o) for o in env.scene.objects] + [env.scene.quat(o) for o in env.scene.objects]
             for obs in seen:

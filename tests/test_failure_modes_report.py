@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS, failure_counts, failure_line, failure_mode, trajectory_features
+from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS, failure_counts, failure_line, failure_mode
 from bridgelang.analysis.report import write_report
-from tests.test_gate import write_run
-from tests.test_stats_results import record
+from bridgelang.runner.trajectory import trajectory_features
+from tests.factories import CONFIG, record, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -24,8 +24,8 @@ def test_frozen_jitter_and_timeout_are_told_apart():
     wobble_pos = [np.array([0.1 + 0.004 * (k % 2), 0.0, 1.0]) for k in range(300)]
     wobble_act = [np.array([(-1) ** k * 0.5, 0, 0, 0, 0, 0, (-1) ** (k // 5)]) for k in range(300)]
     wobble = trajectory_features(wobble_pos, wobble_act)
-    assert still["tail_path_m"] < 0.001 and moving["tail_net_m"] > 0.09 and wobble["tail_reversal_rate"] == 1.0
-    assert wobble["tail_gripper_toggles"] == 9 and wobble["window"] == 50
+    assert still.tail_path_m < 0.001 and moving.tail_net_m > 0.09 and wobble.tail_reversal_rate == 1.0
+    assert wobble.tail_gripper_toggles == 9 and wobble.window == 50
     def fail(**kw):
         return record(**{"success": False, "status": "ok", **kw})
     assert failure_mode(fail(trajectory=still)) == "frozen"
@@ -115,7 +115,7 @@ def _replay_run(tmp_path, outcome, seed=8):
     """`none` played again under another seed, as `--modes none --seeds 8` writes it."""
     run = tmp_path / "replay"
     run.mkdir()
-    (run / "run.json").write_text(json.dumps({"run_id": "replay", "commit": "abc1234", "config": {}, "versions": {}}))
+    (run / "run.json").write_text(json.dumps({"run_id": "replay", "commit": "abc1234", "config": CONFIG, "versions": {}}))
     lines = [record(run_id="replay", task_id=t, init_state=i, seed=seed, mode="none", success=outcome(t, i),
                     steps=100, planner="scene").to_json() for t in range(10) for i in range(5)]
     (run / "episodes.jsonl").write_text("\n".join(lines) + "\n")
@@ -125,7 +125,7 @@ def _replay_run(tmp_path, outcome, seed=8):
 def test_the_noise_floor_is_a_none_replay_under_another_seed_beside_every_mode(tmp_path):
     from bridgelang.analysis.pairs import null_floor, split_null
     from bridgelang.analysis.summary import asymmetry_lines
-    from bridgelang.runner.store import read_records
+    from bridgelang.core.store import read_records
 
     six = _six_mode_run(tmp_path)  # none fails tasks 3 and 4 at seed 7
     replay = _replay_run(tmp_path, lambda t, i: t not in (3, 4) and (t, i) != (0, 0) or (t, i) == (3, 1))

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 from bridgelang.envs.snapshot import SnapshotError, SnapshotScene, load_snapshot
+from bridgelang.grounding.phrases import GroundingError, candidates, ground_object
+from bridgelang.grounding.places import open_direction, resolve_place
 from bridgelang.planners.scene import ScenePlanner, relation_items
-from bridgelang.policies.scripted.grounding import GroundingError, candidates, ground_object
 from bridgelang.policies.scripted.policy import ScriptedPolicy, check_grounded
-from bridgelang.policies.scripted.targets import resolve_place
 from bridgelang.text.clean import clean_plan
 from bridgelang.text.grammar import compile_instruction
 
@@ -276,7 +276,7 @@ def test_drawers_and_the_knob_are_found_on_the_cabinet_and_the_stove(scenes):
 
     scene = scenes["libero_goal-t00"]
     joint = art.drawer_joint(scene, "wooden_cabinet_1", "middle")
-    out = art.open_direction(scene, joint)
+    out = open_direction(scene, joint)
     assert scene.joint(joint) == pytest.approx(0.0, abs=1e-3) and np.isclose(np.linalg.norm(out), 1.0)
     handle = art.handle_box(scene, joint)
     assert all(float(handle.center @ out) >= float(b.center @ out) for b in scene.joint_part_boxes(joint))

@@ -11,36 +11,9 @@ import pytest
 
 from bridgelang.analysis import baselines as bl
 from bridgelang.analysis.gate import GateSettings, compare, gate_run
-from bridgelang.core.config import RunConfig
-from tests.test_stats_results import record
+from tests.factories import CONFIG, record, run_config, write_run
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG = {"suites": ["libero_goal"], "modes": ["none", "cleaned"], "init_states": list(range(10)), "seeds": [7],
-          "policy": "scripted", "planner": "scene", "protocol": "openvla", "planner_options": {}, "policy_options": {}}
-
-
-def write_run(root: Path, run_id: str, outcome, config=CONFIG, tasks=range(10), inits=range(10), status=lambda *k: "ok"):
-    """A run directory like `pytest bench` writes: outcome(task, init, mode) -> success."""
-    run = root / run_id
-    run.mkdir(parents=True)
-    rc = run_config(config)
-    (run / "run.json").write_text(json.dumps({"run_id": run_id, "commit": "abc1234", "config": config, "versions": {},
-                                              "run_config": rc.as_record(), "config_hash": rc.hash}))
-    lines = []
-    for t in tasks:
-        for i in inits:
-            for mode in config["modes"]:
-                st = status(t, i, mode)
-                lines.append(record(run_id=run_id, task_id=t, init_state=i, mode=mode, success=outcome(t, i, mode) and st == "ok",
-                                    status=st, steps=100, planner="scene").to_json())
-    (run / "episodes.jsonl").write_text("\n".join(lines) + "\n")
-    return run
-
-
-def run_config(config=CONFIG) -> RunConfig:
-    return RunConfig.from_record(config)
-
-
 def baseline_file(baselines: Path, config=CONFIG) -> Path:
     name = f"{config['policy']}__{config['planner']}__{'+'.join(config['modes'])}__libero_goal"
     return baselines / "recorded" / f"{name}__{run_config(config).hash}.json"
@@ -165,7 +138,7 @@ def test_baselines_are_keyed_by_configuration_and_another_one_is_compared_only_o
     against = gate_run(planted, baselines, against=run_config().hash)
     text = "\n".join(against.lines())
     assert against.failed and "REGRESSION libero_goal [none]" in text
-    assert "another configuration" in text and "policy_options: {} -> {'disabled_skills': 'place'}" in text
+    assert "another configuration" in text and "policy option disabled_skills: [] -> ['place']" in text
     with pytest.raises(bl.BaselineError, match="no baseline of configuration 0000"):
         gate_run(planted, baselines, against="0000")
 
@@ -244,7 +217,7 @@ def test_the_planted_recorded_run_regresses_against_the_default_configuration(tm
     default_hash = json.loads((FIXTURE_RUNS / "goal-default" / "run.json").read_text())["config_hash"]
     result = gate_run(FIXTURE_RUNS / "goal-planted", baselines, against=default_hash)
     text = "\n".join(result.lines())
-    assert "REGRESSION libero_goal [none]: 100.0% -> 0.0%" in text and "policy_options: {} -> {'disabled_skills': 'place'}" in text
+    assert "REGRESSION libero_goal [none]: 100.0% -> 0.0%" in text and "policy option disabled_skills: [] -> ['place']" in text
 
 
 def test_the_shards_workflow_plays_valid_shards_and_merges_them():

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from bridgelang.policies.scripted.grounding import GroundingError, ground_object, match_score
-from bridgelang.policies.scripted.targets import resolve_place
+from bridgelang.grounding.phrases import GroundingError, ground_object, match_score
+from bridgelang.grounding.places import resolve_place
 from tests.fakes import FakeScene
 
 BOWL = (0.1, 0.1, 0.05)

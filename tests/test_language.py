@@ -99,8 +99,8 @@ def test_a_paraphrased_suite_grounds_to_what_its_original_does():
 def _grounded(scene, text):
     """(verb, object, relation, place) per object acted on, with the scripted policy's own
     grounding: what an executor would act on."""
-    from bridgelang.policies.scripted.grounding import candidates, ground_object, split_conjunction
-    from bridgelang.policies.scripted.targets import resolve_place
+    from bridgelang.grounding.phrases import candidates, ground_object, split_conjunction
+    from bridgelang.grounding.places import resolve_place
 
     out, last, target = [], None, None
     for s in compile_instruction(text):

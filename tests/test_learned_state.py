@@ -12,9 +12,9 @@ import pytest
 
 from bridgelang.core.case import scene_seed
 from bridgelang.demos.collect import EVAL_STATE_TOLERANCE, demo_seed, distance_to_eval_states, is_noisy
-from bridgelang.demos.dataset import MAX_TOKENS, DatasetWriter, Episode, read_episodes, read_frames
 from bridgelang.demos.recovery import recovery_seed
 from bridgelang.envs.snapshot import load_snapshot
+from bridgelang.policies.learned.dataset import MAX_TOKENS, DatasetWriter, Episode, read_episodes, read_frames
 from bridgelang.policies.learned.features import STATE_DIM, TOKEN_DIM, Layout, state_features, token_features, words
 
 SCENES = Path(__file__).resolve().parents[1] / "fixtures" / "scenes"

@@ -5,9 +5,13 @@ import multiprocessing as mp
 import numpy as np
 import pytest
 
+from bridgelang.core.store import append_record
 from bridgelang.planners import PlannerInfo
 from bridgelang.planners.cache import PlanCache, PlanCacheError
+from bridgelang.planners.frames import FrameCache, frame_key
 from bridgelang.planners.result import config_hash, result_from_text
+from bridgelang.runner.planning import PlanItem, plan_agreement
+from tests.factories import record
 
 TEXT = ("<objects> bowl:black:1 </objects> <relations> </relations> "
         "<subgoals> 1:grasp bowl 2:place bowl on plate </subgoals>")
@@ -88,22 +92,16 @@ def test_two_processes_write_one_store(tmp_path):
 
 def test_kept_first_frames_come_back_by_their_case_and_only_by_it(tmp_path):
     """``bridgelang plan --frames``: a second image planner on the same cases renders nothing."""
-    from bridgelang.cli import _keep_frame, _kept_frame
-
     frame = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
-    key = "libero_goal|3|0|7|openvla|fast|256"
-    assert _kept_frame(tmp_path, key) is None
-    _keep_frame(tmp_path / "frames", key, frame)
-    assert np.array_equal(_kept_frame(tmp_path / "frames", key), frame)
-    assert _kept_frame(tmp_path / "frames", key.replace("|7|", "|8|")) is None  # another seed: another scene
+    key = frame_key("libero_goal", 3, 0, 7, "openvla", "fast", 256)
+    assert FrameCache(tmp_path).get(key) is None
+    FrameCache(tmp_path / "frames").put(key, frame)
+    assert np.array_equal(FrameCache(tmp_path / "frames").get(key), frame)
+    other_seed = frame_key("libero_goal", 3, 0, 8, "openvla", "fast", 256)
+    assert FrameCache(tmp_path / "frames").get(other_seed) is None  # another seed: another scene
 
 
 def test_plan_agreement_counts_strict_plans_cleaning_to_the_reference_runs_subgoals(tmp_path):
-    from bridgelang.cli import plan_agreement
-    from bridgelang.planners.result import result_from_text
-    from bridgelang.runner.store import append_record
-    from tests.test_stats_results import record
-
     run = tmp_path / "teacher-run"
     for task_id, cleaned in ((0, "grasp bowl; place bowl on plate"), (1, "open drawer")):
         append_record(run / "episodes.jsonl", record(task_id=task_id, mode="cleaned", plan_cleaned=cleaned))
@@ -114,6 +112,7 @@ def test_plan_agreement_counts_strict_plans_cleaning_to_the_reference_runs_subgo
         tagged.format("1:grasp bowl 2:place bowl on plate"),  # the reference's subgoals
         "1: open drawer",  # the same subgoals, but not strict-parseable: not counted
         tagged.format("1:open drawer"))]  # task 2: the reference has it only under another seed
-    assert plan_agreement(results, [(0, 0), (1, 0), (2, 0)], "libero_goal", 7, run) == (1, 2)
+    items = [PlanItem(None, "t", None, task_id, 0) for task_id in (0, 1, 2)]
+    assert plan_agreement(results, items, "libero_goal", 7, run) == (1, 2)
     with pytest.raises(ValueError, match="no cleaned episodes of libero_10 with seed 7"):
-        plan_agreement(results, [(0, 0)], "libero_10", 7, run)
+        plan_agreement(results, items[:1], "libero_10", 7, run)

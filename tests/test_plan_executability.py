@@ -15,7 +15,7 @@ from bridgelang.planners.scene import ScenePlanner
 from bridgelang.runner.executable import plan_executability
 from bridgelang.runner.instruct import Instructor, executability
 from bridgelang.text.clean import clean_plan
-from tests.test_stats_results import record
+from tests.factories import record
 
 SCENES = Path(__file__).resolve().parents[1] / "fixtures" / "scenes"
 GOAL = SCENES / "libero_goal-t00.json"
@@ -61,8 +61,8 @@ def test_the_instructor_records_it_for_a_planned_episode():
     scene = load_snapshot(GOAL)
     task = json.loads(GOAL.read_text())["language"]
     rec = record(task=task, mode="cleaned", planner="scene")
-    Instructor(ScenePlanner(), "cleaned")(_SceneEnv(scene), rec)
-    assert rec.plan_executable == 1.0 and rec.plan_unexecutable == []
+    told = Instructor(ScenePlanner(), "cleaned")(_SceneEnv(scene), rec.case, task)
+    assert told.plan_executable == 1.0 and told.plan_unexecutable == [] and told.instruction.startswith(task + "?")
     fraction, reasons = executability("grasp black_bowl", _SceneEnv(None))
     assert fraction is None and "no privileged scene" in reasons[0]
     fraction, reasons = executability("grasp black_bowl", _SceneEnv(object()))  # a scene it cannot read

@@ -49,8 +49,8 @@ def test_fusion(task, plan, init_state, seed):
     assert fuse(task, "none", plan) == task
     cleaned = clean_plan(plan)
     for mode in MODES[1:]:
-        fused = fuse(task, mode, plan, init_state=init_state, seed=seed)
-        assert fused == fuse(task, mode, plan, init_state=init_state, seed=seed)  # seeded: same case, same text
+        fused = fuse(task, mode, plan, cleaned, init_state=init_state, seed=seed)
+        assert fused == fuse(task, mode, plan, cleaned, init_state=init_state, seed=seed)  # seeded: same case, same text
         head = task.rstrip(_END) + "? "
         assert fused.startswith(head) and fused.endswith(".") and not fused.endswith("..")
         assert not re.search(r"[.?!]\s*[.?!]", fused.replace("</subgoals>.", "")), fused
@@ -68,7 +68,7 @@ def test_the_papers_example_fuses_exactly():
     task = "Pick up the black bowl between the plate and the ramekin and place it on the plate"
     result = parse_lenient(text)
     assert result.degenerate is None and set(result.codes) == {"WHITESPACE"}
-    assert fuse(task, "cleaned", result.plan) == (
+    assert fuse(task, "cleaned", result.plan, clean_plan(result.plan)) == (
         "Pick up the black bowl between the plate and the ramekin and place it on the plate? "
         "grasp black_bowl; place black_bowl on plate.")
     with pytest.raises(PlanError, match="BAD_ITEM"):

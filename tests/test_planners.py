@@ -4,13 +4,8 @@ a real ``bridgelang serve-planner`` on 127.0.0.1 serving that same tiny model.""
 
 from __future__ import annotations
 
-import json
-import os
 import socket
-import subprocess
-import sys
 import time
-import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +18,8 @@ from bridgelang.planners import PLANNERS  # noqa: E402
 from bridgelang.planners.cache import PlanCache  # noqa: E402
 from bridgelang.planners.openai_chat import OpenAIPlanner  # noqa: E402
 from tests import tiny_qwen  # noqa: E402
+from tests.factories import start_server, stop_server  # noqa: E402
+from tests.standin_servers import free_port  # noqa: E402
 
 TASK = "put the bowl on the plate"
 
@@ -72,42 +69,6 @@ def test_hf_without_an_image_is_an_error_result(hf_planner):
     assert result.status == "error" and "first camera frame" in result.error
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def start_server(tiny_model, *extra: str, wait: bool = True):
-    """A real loopback ``bridgelang serve-planner`` with the hf planner on the tiny model:
-    (process, base URL)."""
-    pytest.importorskip("fastapi")
-    pytest.importorskip("uvicorn")
-    port = _free_port()
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "bridgelang.cli", "serve-planner", "--planner", "hf", "--planner-option",
-         f"model_path={tiny_model}", "--planner-option", "max_new_tokens=48", "--port", str(port), "--model-name", "tiny",
-         *extra], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    url = f"http://127.0.0.1:{port}"
-    for _ in range(480):
-        try:
-            with urllib.request.urlopen(f"{url}/health" if wait else f"{url}/v1/models", timeout=1) as r:
-                if not wait or json.loads(r.read())["status"] == "ok":
-                    return proc, f"{url}/v1"
-        except OSError:  # not listening yet, or 503 while the model loads
-            if proc.poll() is not None:
-                pytest.fail(f"serve-planner exited: {proc.stdout.read()}")
-            time.sleep(0.25)
-    proc.kill()
-    pytest.fail("serve-planner did not answer in 120 s")
-
-
-def stop_server(proc) -> None:
-    proc.terminate()
-    proc.wait(timeout=20)
-
-
 @pytest.fixture(scope="module")
 def planner_server(tiny_model):
     proc, url = start_server(tiny_model, "--max-body-mb", "1")
@@ -140,7 +101,7 @@ def test_openai_batch_keeps_order_under_bounded_concurrency(planner_server, fram
 
 
 def test_a_dead_server_is_an_error_result_after_the_retries(frame):
-    planner = OpenAIPlanner(base_url=f"http://127.0.0.1:{_free_port()}/v1", retries=2, timeout_s=2)
+    planner = OpenAIPlanner(base_url=f"http://127.0.0.1:{free_port()}/v1", retries=2, timeout_s=2)
     result = planner.plan(frame, TASK)
     assert result.status == "error" and "APIConnectionError" in result.error and planner.attempts == 3
 
@@ -157,7 +118,7 @@ def test_a_server_that_stalls_past_the_timeout_is_an_error_result(frame):
 
 
 def test_the_run_goes_on_after_a_dead_server(tmp_path, frame):
-    cache = PlanCache(OpenAIPlanner(base_url=f"http://127.0.0.1:{_free_port()}/v1", retries=0, timeout_s=1),
+    cache = PlanCache(OpenAIPlanner(base_url=f"http://127.0.0.1:{free_port()}/v1", retries=0, timeout_s=1),
                       tmp_path / "plans.sqlite")
     results = cache.plan_many([(frame, TASK, None), (frame[::-1].copy(), TASK, None)])
     assert [r.status for r in results] == ["error", "error"] and len(cache) == 0  # errors are retried next time

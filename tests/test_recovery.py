@@ -10,8 +10,8 @@ import pytest
 
 from bridgelang.core.case import scene_seed
 from bridgelang.demos.collect import demo_seed
-from bridgelang.demos.dataset import DatasetWriter, Episode, read_episodes
 from bridgelang.demos.recovery import SwitchRule, recovery_seed
+from bridgelang.policies.learned.dataset import DatasetWriter, Episode, read_episodes
 from bridgelang.policies.learned.features import STATE_DIM, TOKEN_DIM
 from bridgelang.policies.scripted.skills import CLOSE_STEPS, MIN_HELD_GAP
 
@@ -86,7 +86,7 @@ class PlacedScene(FakeScene):
 
 
 def test_already_placed_wants_the_object_near_the_target_down_on_it_and_out_of_the_hand():
-    from bridgelang.policies.scripted.grounding import Place
+    from bridgelang.grounding.phrases import Place
     from bridgelang.policies.scripted.policy import already_placed
 
     plate = Place(np.array([0.1, 0.2]), 0.90, inside=False, name="plate_1")

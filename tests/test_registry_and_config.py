@@ -1,9 +1,9 @@
 import pytest
 
 from bridgelang.core.case import Case, scene_seed
-from bridgelang.core.config import BenchConfig, RunConfig
 from bridgelang.envs.protocol import SETTLE_ACTION, get_protocol
 from bridgelang.registry import Registry, UnknownNameError
+from bridgelang.runner.config import BenchConfig, RunConfig
 from bridgelang.text.fuse import check_modes, fuse
 
 
@@ -49,10 +49,10 @@ def test_the_config_hash_covers_backends_options_protocol_and_simulator_and_name
     base = RunConfig()
     assert base.hash == RunConfig().hash and len(base.hash) == 12
     changed = [RunConfig(policy_options={"disabled_skills": "place"}), RunConfig(planner="none"),
-               RunConfig(protocol="lerobot"), RunConfig(planner_options={"model_path": "/m2"}),
+               RunConfig(protocol="lerobot"), RunConfig(planner_options={"neighbours": "3"}),
                RunConfig(simulator={**base.simulator, "mujoco": "3.3.3"})]
     assert len({base.hash, *(c.hash for c in changed)}) == 6
-    assert changed[0].differences(base.as_record()) == ["policy_options: {} -> {'disabled_skills': 'place'}"]
+    assert changed[0].differences(base.as_record()) == ["policy option disabled_skills: [] -> ['place']"]
     assert any(d.startswith("simulator:") for d in changed[4].differences(base.as_record()))
     assert any(d.startswith("protocol") for d in changed[2].differences(base.as_record()))
 

@@ -1,14 +1,13 @@
 """The episode loop against stand-in env and policy (no simulator)."""
 
-from bridgelang.envs.protocol import get_protocol
-from bridgelang.runner.rollout import run_episode
+from bridgelang.runner.instruct import Instruction
+from tests.factories import play
 from tests.fakes import FakeEnv, FakePolicy
-from tests.test_stats_results import record
 
 
 def test_success_stops_the_episode_and_is_recorded():
     env, policy = FakeEnv(succeed_at=15), FakePolicy()
-    rec = run_episode(env, policy, record(instruction="do it", max_steps=100), get_protocol("openvla"))
+    rec = play(env, policy, instruction="do it", max_steps=100)
     assert rec.success and rec.status == "ok"
     assert rec.steps == 5 and rec.first_success_step == 5  # 10 settle steps come first
     seed = rec.case.scene_seed  # the case's seed, not the bare seed 7: it seeds the scene and the policy
@@ -19,19 +18,19 @@ def test_success_stops_the_episode_and_is_recorded():
 
 def test_failure_runs_to_max_steps():
     env = FakeEnv()
-    rec = run_episode(env, FakePolicy(), record(max_steps=30), get_protocol("openvla"))
+    rec = play(env, FakePolicy(), max_steps=30)
     assert not rec.success and rec.steps == 30 and rec.status == "ok" and len(env.actions) == 40
     # the trajectory's tail: 1 mm a step (the stand-in env), no action at all -> no reversals
-    assert rec.trajectory["steps_seen"] == 30 and rec.trajectory["tail_path_m"] == 0.029
-    assert rec.trajectory["tail_reversal_rate"] == 0.0 and rec.trajectory["window"] == 50
+    assert rec.trajectory.steps_seen == 30 and rec.trajectory.tail_path_m == 0.029
+    assert rec.trajectory.tail_reversal_rate == 0.0 and rec.trajectory.window == 50
 
 
 def test_the_trajectory_hash_names_the_actions_and_the_final_state():
-    from bridgelang.runner.rollout import trajectory_hash
+    from bridgelang.runner.trajectory import trajectory_hash
 
-    a = run_episode(FakeEnv(succeed_at=15), FakePolicy(), record(max_steps=100), get_protocol("openvla"))
-    b = run_episode(FakeEnv(succeed_at=15), FakePolicy(), record(max_steps=100), get_protocol("openvla"))
-    c = run_episode(FakeEnv(succeed_at=16), FakePolicy(), record(max_steps=100), get_protocol("openvla"))
+    a = play(FakeEnv(succeed_at=15), FakePolicy(), max_steps=100)
+    b = play(FakeEnv(succeed_at=15), FakePolicy(), max_steps=100)
+    c = play(FakeEnv(succeed_at=16), FakePolicy(), max_steps=100)
     assert a.trajectory_hash == b.trajectory_hash != c.trajectory_hash  # one more step: another trajectory
     assert trajectory_hash([[0.0] * 7], b"s") != trajectory_hash([[0.0] * 6 + [1e-12]], b"s")
     assert trajectory_hash([[0.0] * 7], b"s") != trajectory_hash([[0.0] * 7], b"t")
@@ -44,18 +43,18 @@ def test_a_refusal_is_a_failed_episode_not_an_error():
         def act(self, obs):
             raise Refusal("no known verb 'stack'")
 
-    rec = run_episode(FakeEnv(), Refusing(), record(max_steps=30), get_protocol("openvla"))
+    rec = play(FakeEnv(), Refusing(), max_steps=30)
     assert rec.status == "refused" and rec.error == "no known verb 'stack'" and not rec.succeeded
     assert rec.is_refused and not rec.is_error and rec.steps == 0
 
 
 def test_an_exception_ends_the_episode_as_an_error_with_its_reason():
     env = FakeEnv(fail_at=20)
-    rec = run_episode(env, FakePolicy(), record(max_steps=30), get_protocol("openvla"))
+    rec = play(env, FakePolicy(), max_steps=30)
     assert rec.status == "error" and not rec.success
     assert rec.error.startswith("RuntimeError: simulator exploded (stand-in)")
     assert rec.wall_s >= rec.sim_s >= 0
-    assert rec.trajectory["steps_seen"] == 10  # the actions sent before the error are kept
+    assert rec.trajectory.steps_seen == 10  # the actions sent before the error are kept
 
 
 class _CameraEnv(FakeEnv):
@@ -71,12 +70,12 @@ class _CameraEnv(FakeEnv):
 
 def test_rendering_stops_after_the_first_frame_unless_the_policy_needs_images():
     env, seen = _CameraEnv(), []
-    run_episode(env, FakePolicy(), record(max_steps=5), get_protocol("openvla"), instruct=lambda e, r: seen.append(e.t))
+    play(env, FakePolicy(), max_steps=5, instruct=lambda e, c, t: seen.append(e.t) or Instruction(t))
     assert seen == [10] and env.switches == [(False, 10)]  # after the plan on the settled frame, before any action
 
     class SeeingPolicy(FakePolicy):
         info = FakePolicy.info.__class__("seeing", "vla", needs_cameras=True, privileged=False, deterministic=False)
 
     env = _CameraEnv()
-    run_episode(env, SeeingPolicy(), record(max_steps=5), get_protocol("openvla"))
+    play(env, SeeingPolicy(), max_steps=5)
     assert env.switches == []

@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.factories import play
+
 pytestmark = pytest.mark.sim
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -65,13 +67,8 @@ def test_scene_view_reads_state_but_cannot_reach_the_goal(goal_env):
 
 
 def test_scripted_policy_turns_on_the_stove_in_a_real_episode(goal_env):
-    from bridgelang.envs.protocol import get_protocol
     from bridgelang.policies.scripted.policy import ScriptedPolicy
-    from bridgelang.runner.rollout import run_episode
-    from tests.test_stats_results import record
-
-    rec = run_episode(goal_env, ScriptedPolicy(), record(task_id=7, instruction="turn on the stove", max_steps=300),
-                      get_protocol("openvla"))
+    rec = play(goal_env, ScriptedPolicy(), task_id=7, instruction="turn on the stove", max_steps=300)
     assert rec.status == "ok", rec.error
     assert rec.success and 0 < rec.first_success_step <= 300
     assert rec.sim_s > 0 and rec.policy_s > 0
@@ -84,16 +81,11 @@ def test_scripted_policy_turns_on_the_stove_in_a_real_episode(goal_env):
 def test_scripted_policy_does_the_libero_10_enclosure_tasks(task_id, instruction):
     """The skills that took libero_10 t03 and t09 from 0/5 to 10/10 (init states 0-9), on init 0."""
     from bridgelang.envs.libero_env import LiberoEnv
-    from bridgelang.envs.protocol import get_protocol
     from bridgelang.envs.suites import get_task
     from bridgelang.policies.scripted.policy import ScriptedPolicy
-    from bridgelang.runner.rollout import run_episode
-    from tests.test_stats_results import record
-
     policy = ScriptedPolicy()
     with LiberoEnv(get_task("libero_10", task_id), cameras=False) as env:
-        rec = run_episode(env, policy, record(suite="libero_10", task_id=task_id, instruction=instruction, max_steps=520),
-                          get_protocol("openvla"))
+        rec = play(env, policy, suite="libero_10", task_id=task_id, instruction=instruction, max_steps=520)
     assert rec.status == "ok", rec.error
     assert policy.unsupported == []
     assert rec.success, f"libero_10 t{task_id:02d} i00 failed after {rec.steps} steps"
@@ -179,7 +171,7 @@ def test_gate_flags_a_planted_regression_and_passes_the_unchanged_rerun(tmp_path
     planted = _gated_bench(tmp_path, "planted", "--policy-option", "disabled_skills=place", "--gate-against", digest)
     assert planted.returncode == 1, planted.stdout[-3000:]
     assert "REGRESSION libero_goal [none]: 100.0% -> 0.0% (-100.0 points, n=8/8, 8 breaks vs 0 fixes" in planted.stdout
-    assert "policy_options: {} -> {'disabled_skills': 'place'}" in planted.stdout
+    assert "policy option disabled_skills: [] -> ['place']" in planted.stdout
     gate = json.loads((tmp_path / "planted" / "gate.json").read_text())
     assert gate["failed"] and any(c["regressed"] and c["task_id"] is None for c in gate["comparisons"])
     frozen = [json.loads(x)["trajectory"] for x in (tmp_path / "planted" / "episodes.jsonl").read_text().splitlines()]

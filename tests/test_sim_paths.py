@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bridgelang.core.config import RunConfig
 from bridgelang.registry import UnknownNameError
+from bridgelang.runner.config import RunConfig
 
 # The fast path's drift from stock, replaying the same actions (max |qpos| difference, m or rad).
 # The four-suite sweep (80 cases, 15,982 steps; README, "Simulator paths") measured at most

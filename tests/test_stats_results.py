@@ -5,7 +5,8 @@ import pytest
 from bridgelang.analysis.stats import Rate, wilson
 from bridgelang.analysis.summary import labels, rates_by, suite_mode_table
 from bridgelang.core.record import EpisodeRecord, versions
-from bridgelang.runner.store import append_record, read_records
+from bridgelang.core.store import append_record, read_records
+from tests.factories import record
 
 
 def test_wilson_matches_known_values():
@@ -19,14 +20,6 @@ def test_wilson_matches_known_values():
 
 def test_rate_prints_trials_and_interval():
     assert str(Rate(8, 10)) == "8/10 = 80.0% [49.0, 94.3]"
-
-
-def record(**kw):
-    base = dict(run_id="r", suite="libero_goal", task_id=0, task="t", init_state=0, seed=7, mode="none",
-                policy="scripted", policy_kind="reference", planner="none", planner_kind="none",
-                instruction="t", protocol="openvla", max_steps=300)
-    base.update(kw)
-    return EpisodeRecord(**base)
 
 
 def test_records_carry_the_schema_and_versions(tmp_path):
@@ -56,7 +49,7 @@ def test_the_record_is_the_one_definition_of_success_error_and_refusal():
 
 
 def test_a_torn_last_line_is_skipped_and_cut_off_before_the_next_append(tmp_path, capsys):
-    from bridgelang.runner.store import repair_torn_tail
+    from bridgelang.core.store import repair_torn_tail
 
     path = tmp_path / "episodes.jsonl"
     append_record(path, record(init_state=0))

@@ -31,10 +31,9 @@ from bridgelang.envs.protocol import get_protocol
 from bridgelang.policies.actions import openvla_gripper_to_env
 from bridgelang.policies.openvla.preprocess import openvla_image
 from bridgelang.policies.standin import StandinImagePolicy, openpi_model_chunk, openvla_model_action
-from bridgelang.runner.rollout import run_episode
+from tests.factories import play
 from tests.fakes import FakeCameraEnv
 from tests.standin_servers import FaultyActServer, FaultyWebsocketServer, free_port, read_json, serve_app_in_thread
-from tests.test_stats_results import record
 
 pytest.importorskip("json_numpy")
 pytest.importorskip("openpi_client")
@@ -201,7 +200,7 @@ def test_concurrent_clients_are_batched_and_get_their_own_answers():
 
 def _episode(policy, max_steps: int = 12):
     env = FakeCameraEnv()
-    return run_episode(env, policy, record(max_steps=max_steps), get_protocol("openvla"))
+    return play(env, policy, max_steps=max_steps)
 
 
 FAST = dict(timeout_s="0.5", retries="1", backoff_s="0.01")
@@ -436,10 +435,10 @@ def test_a_camera_on_policys_episode_is_filmed_while_played(tmp_path):
 
     pytest.importorskip("imageio_ffmpeg")
     from bridgelang.core.case import Case
-    from bridgelang.core.config import RunConfig
-    from bridgelang.runner.replay import live_video_lines
+    from bridgelang.core.store import VIDEOS, read_lines
+    from bridgelang.runner.config import RunConfig
+    from bridgelang.runner.video import live_video_lines
     from bridgelang.runner.session import BenchSession
-    from bridgelang.runner.store import VIDEOS, read_lines
 
     session = BenchSession(RunConfig(policy="standin-image", planner="none"), "live", tmp_path, video="all")
     session.protocol = dataclasses.replace(session.protocol, max_steps={k: 5 for k in session.protocol.max_steps})

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bridgelang.core.record import EpisodeRecord
+from bridgelang.core.run import RunMeta, RunMetaError
+from bridgelang.core.store import read_run
 
 DEFAULT_DIR = Path("baselines")
 PUBLISHED_FILE = "published/plug-and-think-tables.json"
@@ -73,17 +75,13 @@ class BaselineKey:
         return f"{self.name}__{self.config_hash}.json"
 
 
-def run_config_hash(meta: dict) -> str:
-    if not meta.get("config_hash"):
-        raise BaselineError(f"run {meta.get('run_id')!r} has no config_hash in its run.json: recorded before runs were "
-                            "keyed by configuration; rerun it")
-    return meta["config_hash"]
-
-
-def keys_of_run(records: list[EpisodeRecord], meta: dict) -> list[BaselineKey]:
+def keys_of_run(records: list[EpisodeRecord], meta: RunMeta) -> list[BaselineKey]:
     """One key per suite that the run played: its policy, planner, configured modes and hash."""
-    config, digest = meta["config"], run_config_hash(meta)
-    return [BaselineKey(config["policy"], config["planner"], tuple(config["modes"]), s, digest)
+    try:
+        digest, config = meta.require_config()
+    except RunMetaError as exc:
+        raise BaselineError(str(exc)) from None
+    return [BaselineKey(config.policy, config.planner, tuple(config.modes), s, digest)
             for s in sorted({r.suite for r in records})]
 
 
@@ -123,7 +121,7 @@ def predecessors(root: Path, key: BaselineKey) -> list[Path]:
                   if p.name != key.filename() and (_parse_name(p) or (None,) * 4)[:4] == (key.policy, key.planner, key.modes, key.suite))
 
 
-def make_baseline(key: BaselineKey, records: list[EpisodeRecord], run_meta: dict) -> dict:
+def make_baseline(key: BaselineKey, records: list[EpisodeRecord], run_meta: RunMeta) -> dict:
     """The baseline document for ``key`` from a run's records (that suite, those modes)."""
     chosen = {}
     for r in records:
@@ -131,16 +129,16 @@ def make_baseline(key: BaselineKey, records: list[EpisodeRecord], run_meta: dict
             chosen[(r.mode, r.pair_key)] = r  # a case played twice keeps its last record
     episodes = [_episode(r) for _, r in sorted(chosen.items())]
     if not episodes:
-        raise BaselineError(f"run {run_meta.get('run_id')!r} has no episodes for {key}")
-    config = run_meta["config"]
+        raise BaselineError(f"run {run_meta.run_id!r} has no episodes for {key}")
+    _, config = run_meta.require_config()
     return {
         "kind": "recorded",
         "config": {"policy": key.policy, "planner": key.planner, "modes": list(key.modes), "suite": key.suite,
-                   "protocol": config["protocol"], "policy_options": config.get("policy_options", {}),
-                   "planner_options": config.get("planner_options", {}), "config_hash": key.config_hash,
-                   "run": run_meta.get("run_config")},
-        "source": {"run_id": run_meta.get("run_id"), "commit": run_meta.get("commit"),
-                   "versions": run_meta.get("versions"), "written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")},
+                   "protocol": config.protocol, "policy_options": config.policy_options,
+                   "planner_options": config.planner_options, "config_hash": key.config_hash,
+                   "run": run_meta.run_config},
+        "source": {"run_id": run_meta.run_id, "commit": run_meta.commit,
+                   "versions": run_meta.versions, "written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")},
         "episodes": episodes,
     }
 
@@ -205,7 +203,7 @@ def diff_text(path: Path, diff: dict, old_path: Path | None = None) -> str:
             + (f"; flipped: {flips}{more}" if flips else ""))
 
 
-def regenerate(path: Path, key: BaselineKey, records: list[EpisodeRecord], run_meta: dict,
+def regenerate(path: Path, key: BaselineKey, records: list[EpisodeRecord], run_meta: RunMeta,
                previous: Path | None = None) -> str:
     """Write ``key``'s baseline at ``path`` from a run; returns what changed against the file it
     replaces (``path`` itself, else ``previous``)."""
@@ -220,8 +218,6 @@ def update_from_run(run_dir: Path, root: Path = DEFAULT_DIR, replace: bool = Fal
     """Write (or overwrite) the baselines of a recorded run; one diff line per file, against the
     file of the same name and hash, else its predecessor under another hash, which ``replace``
     deletes."""
-    from bridgelang.runner.store import read_run
-
     meta, records = read_run(run_dir)
     lines = []
     for key in keys_of_run(records, meta):

@@ -1,7 +1,8 @@
 """Why an episode failed, read from its trajectory (the paper's Fig. 4).
 
 The rollout keeps the end effector's positions and the policy's actions and stores a few
-features of the episode's last ``TAIL_STEPS`` steps in the record (``trajectory``). The
+features of the episode's last ``TAIL_STEPS`` steps in the record (``trajectory``, a
+``core.record.TrajectoryFeatures``; ``runner.trajectory`` computes them). The
 labels are computed from those features with named thresholds, so the thresholds can be
 changed and printed without replaying anything:
 
@@ -19,9 +20,8 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import asdict, dataclass
 
-import numpy as np
+from bridgelang.core.record import TAIL_STEPS
 
-TAIL_STEPS = 50  # the window the features describe: the last 50 policy steps (2.5 s at 20 Hz)
 FAILURE_MODES = ("frozen", "jitter", "timeout", "refused", "error")
 
 
@@ -38,39 +38,6 @@ class Thresholds:
 DEFAULT_THRESHOLDS = Thresholds()
 
 
-def trajectory_features(eef_positions, actions, tail: int = TAIL_STEPS) -> dict:
-    """Features of the last ``tail`` steps: path length, net displacement, how often the
-    translation action reverses, gripper open/close toggles; plus the whole path's length."""
-    pos = np.asarray(eef_positions, dtype=np.float64).reshape(-1, 3)
-    act = np.asarray(actions, dtype=np.float64).reshape(len(actions), -1) if len(actions) else np.zeros((0, 7))
-    tail_pos, tail_act = pos[-(tail + 1):], act[-tail:]
-    steps = np.linalg.norm(np.diff(pos, axis=0), axis=1) if len(pos) > 1 else np.zeros(0)
-    tail_steps = np.linalg.norm(np.diff(tail_pos, axis=0), axis=1) if len(tail_pos) > 1 else np.zeros(0)
-    return {
-        "window": tail,
-        "steps_seen": int(len(act)),
-        "path_m": round(float(steps.sum()), 4),
-        "tail_path_m": round(float(tail_steps.sum()), 4),
-        "tail_net_m": round(float(np.linalg.norm(tail_pos[-1] - tail_pos[0])) if len(tail_pos) > 1 else 0.0, 4),
-        "tail_reversal_rate": round(_reversal_rate(tail_act[:, :3]) if len(tail_act) else 0.0, 4),
-        "tail_gripper_toggles": int(_toggles(tail_act[:, -1])) if len(tail_act) else 0,
-    }
-
-
-def _reversal_rate(translations: np.ndarray) -> float:
-    """Share of consecutive non-zero translation commands that point against each other."""
-    moving = translations[np.linalg.norm(translations, axis=1) > 1e-6]
-    if len(moving) < 2:
-        return 0.0
-    dots = np.einsum("ij,ij->i", moving[1:], moving[:-1])
-    return float(np.mean(dots < 0))
-
-
-def _toggles(gripper: np.ndarray) -> int:
-    signs = np.sign(gripper[np.abs(gripper) > 1e-6])
-    return int(np.sum(signs[1:] != signs[:-1])) if len(signs) > 1 else 0
-
-
 def failure_mode(record, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> str | None:
     """The failed episode's mode, or None for a success."""
     if record.is_error:
@@ -82,10 +49,10 @@ def failure_mode(record, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> str | N
     feats = record.trajectory
     if not feats:
         return "timeout"  # a record from before trajectories were kept: unfinished is all we know
-    if feats["tail_path_m"] < thresholds.frozen_path_m:
+    if feats.tail_path_m < thresholds.frozen_path_m:
         return "frozen"
-    path = max(feats["tail_path_m"], 1e-9)
-    if feats["tail_reversal_rate"] >= thresholds.jitter_reversal_rate and feats["tail_net_m"] / path < thresholds.jitter_net_ratio:
+    path = max(feats.tail_path_m, 1e-9)
+    if feats.tail_reversal_rate >= thresholds.jitter_reversal_rate and feats.tail_net_m / path < thresholds.jitter_net_ratio:
         return "jitter"
     return "timeout"
 

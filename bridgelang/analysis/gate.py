@@ -17,21 +17,11 @@ from pathlib import Path
 
 from bridgelang.analysis import baselines as bl
 from bridgelang.analysis.pairs import ALL, flips, outcomes, pair
-from bridgelang.analysis.stats import ALPHA, Rate, fisher_one_sided, holm, mcnemar_one_sided
-
-
-@dataclass(frozen=True)
-class GateSettings:
-    alpha: float = ALPHA
-    min_effect: float = 0.05  # a drop of at least 5 points of success rate counts as a regression
-    max_error_rate: float = 0.02  # more than 2% of episodes ending in an error fails the gate
-    strict: bool = False  # any flipped paired episode fails (for deterministic policies)
-
-    def __post_init__(self):
-        for name in ("alpha", "min_effect", "max_error_rate"):
-            value = getattr(self, name)
-            if not 0 <= value <= 1:
-                raise ValueError(f"gate setting {name} must be in [0, 1], got {value!r}")
+from bridgelang.analysis.settings import GateSettings
+from bridgelang.analysis.stats import Rate, fisher_one_sided, holm, mcnemar_one_sided
+from bridgelang.core.run import RunMeta
+from bridgelang.core.store import read_run
+from bridgelang.runner.config import config_differences
 
 
 @dataclass
@@ -186,8 +176,6 @@ def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: Gate
     reports what changed, and fails too: a regeneration is never a green run by accident.
     ``write_missing=False`` (the bench's verdict without --gate) only notes a missing baseline.
     """
-    from bridgelang.runner.store import read_run
-
     meta, run = read_run(run_dir)
     result = GateResult(settings, error_failures=error_failures(run, settings))
     base_all = []
@@ -206,7 +194,7 @@ def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: Gate
                 result.notes.append(f"{key.suite}: no baseline of this configuration ({key.filename()}); not gated")
                 continue
             bl.regenerate(own, key, run, meta)
-            result.missing.append(f"no baseline for {key.filename()}; wrote {own} from run {meta['run_id']} "
+            result.missing.append(f"no baseline for {key.filename()}; wrote {own} from run {meta.run_id} "
                                   "(review and commit it, then rerun)")
             continue
         doc = bl.read_baseline(path)
@@ -221,10 +209,8 @@ def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: Gate
     return result
 
 
-def _config_note(doc: dict, meta: dict, key) -> str:
-    from bridgelang.core.config import record_differences
-
-    changed = record_differences(doc["config"].get("run") or {}, meta.get("run_config") or {})
+def _config_note(doc: dict, meta: RunMeta, key) -> str:
+    changed = config_differences(doc["config"].get("run") or {}, meta.run_config or {})
     if doc["config"].get("config_hash") == key.config_hash:
         return f" (the same configuration; modes {'+'.join(doc['config']['modes'])})"
     return f" (another configuration, {doc['config'].get('config_hash')}: " + ("; ".join(changed) or "differences not recorded") + ")"

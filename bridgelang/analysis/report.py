@@ -20,11 +20,24 @@ from pathlib import Path
 from tabulate import tabulate
 
 from bridgelang.analysis import baselines as bl
+from bridgelang.analysis import report_plots, summary
 from bridgelang.analysis.executability import executability_rows
-from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS, FAILURE_MODES, failure_counts
-from bridgelang.analysis.pairs import ALL, asymmetry, null_floor, ratio_text, split_null, success_rate
+from bridgelang.analysis.failure_modes import (
+    DEFAULT_THRESHOLDS,
+    FAILURE_MODES,
+    failure_counts,
+)
+from bridgelang.analysis.pairs import (
+    ALL,
+    asymmetry,
+    null_floor,
+    ratio_text,
+    split_null,
+    success_rate,
+)
 from bridgelang.analysis.summary import modes_of, suites_of
-from bridgelang.runner.store import read_run
+from bridgelang.core.run import RunMeta
+from bridgelang.core.store import read_run
 
 LAYOUTS = {  # table -> (title, our modes in row order)
     "T1": ("Overall performance by suite", ("none", "cleaned")),
@@ -222,7 +235,7 @@ def load_runs(run_dirs: list[Path], suites: list[str] | None = None) -> tuple[li
         for r in run:  # videos are indexed relative to their run: resolve them for any output folder
             r.video = str(Path(run_dir) / r.video) if r.video else None
         records += run
-        metas.append(meta or {"run_id": Path(run_dir).name})
+        metas.append(meta or RunMeta(run_id=Path(run_dir).name))
     if suites:
         records = [r for r in records if r.suite in suites]
     if not records:
@@ -233,8 +246,6 @@ def load_runs(run_dirs: list[Path], suites: list[str] | None = None) -> tuple[li
 def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_dir: Path = bl.DEFAULT_DIR,
                  suites: list[str] | None = None) -> tuple[Path, Path]:
     """Write report.md, report.html and the plots' PNGs; returns the two report paths."""
-    from bridgelang.analysis import report_plots, summary
-
     run_dirs = [Path(d) for d in run_dirs]
     out_dir = Path(out_dir or run_dirs[0])
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -243,7 +254,7 @@ def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_di
     tables = build_tables(records, published)
     plots = report_plots.make_plots(records, out_dir)
     gates = [g for g in (gate_lines(d) for d in run_dirs) if g]
-    title = f"bridgelang report: {', '.join(m['run_id'] for m in metas)}"
+    title = f"bridgelang report: {', '.join(m.run_id for m in metas)}"
     label = summary.labels(records)
     videos = [(r.case_id, os.path.relpath(r.video, out_dir), r.succeeded) for r in sorted(records, key=lambda r: r.case)
               if r.video]
@@ -258,7 +269,7 @@ def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_di
 def _meta_block(metas: list, records: list) -> str:
     versions = sorted({json.dumps(r.versions, sort_keys=True) for r in records})
     keys = ("run_id", "commit", "config", "config_hash", "seeding", "sim", "failure_mode_thresholds", "args")
-    return json.dumps({"runs": [{k: m.get(k) for k in keys} for m in metas],
+    return json.dumps({"runs": [{k: m.to_dict()[k] for k in keys} for m in metas],
                        "versions": [json.loads(v) for v in versions]}, indent=2, default=str)
 
 

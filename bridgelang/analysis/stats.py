@@ -18,7 +18,7 @@ from statsmodels.stats.contingency_tables import mcnemar
 from statsmodels.stats.multitest import multipletests
 from statsmodels.stats.proportion import proportion_confint
 
-ALPHA = 0.05
+from bridgelang.analysis.settings import ALPHA
 
 
 def wilson(successes: int, trials: int, alpha: float = ALPHA) -> tuple[float, float]:

@@ -6,6 +6,8 @@ from collections import defaultdict
 
 from tabulate import tabulate
 
+from bridgelang.analysis.failure_modes import failure_line
+from bridgelang.analysis.pairs import asymmetry, null_floor, ratio_text, split_null
 from bridgelang.analysis.stats import Rate
 from bridgelang.core.case import mode_order, suite_order
 
@@ -103,8 +105,6 @@ def planner_line(records: list) -> str | None:
 def asymmetry_lines(records: list) -> list[str]:
     """The asymmetry check's short form: per mode and suite, fixes, breaks, ratio and McNemar p,
     and the null flips a ``none`` replay under another seed showed (when one was played)."""
-    from bridgelang.analysis.pairs import asymmetry, null_floor, ratio_text, split_null
-
     arms, replay = split_null(records)
     null = {row.suite: row for row in null_floor(arms, replay)}
     rows = [[a.mode, a.suite, a.paired.n, f"{100 * a.paired.reference_rate.value:.1f}%",
@@ -124,8 +124,6 @@ def asymmetry_lines(records: list) -> list[str]:
 
 def short_form(records: list) -> list[str]:
     """What the terminal shows after a run: who, rates, asymmetry, failure modes, timing, plans."""
-    from bridgelang.analysis.failure_modes import failure_line
-
     lines = [labels(records), suite_mode_table(records), *asymmetry_lines(records), failure_line(records),
              timing_line(records)]
     plan = planner_line(records)

@@ -8,12 +8,14 @@ every mode of a case sees the same scene.
 
 from __future__ import annotations
 
-import hashlib
 import re
 from dataclasses import dataclass
 
+from bridgelang.core.seeds import CASE, derive_seed
+
 # The paper's suite order, used wherever suites are listed; other suites follow alphabetically.
 MAIN_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")
+DEFAULT_SEED = 7  # the OpenVLA protocol's seed
 # Fusion modes in the order of the paper's tables (none first: every mode is compared with it).
 MODES = ("none", "cleaned", "raw", "full", "random", "common_action")
 
@@ -56,8 +58,7 @@ class Case:
 def scene_seed(suite: str, task_id: int, init_state: int, seed: int) -> int:
     """The seed of a case's scene, policy sampling and controls: a function of the case alone
     (not of what ran before it, nor of the worker), the same for every mode."""
-    key = f"bridgelang-case/{suite}/{task_id}/{init_state}/{seed}".encode()
-    return int.from_bytes(hashlib.sha256(key).digest()[:4], "big")
+    return derive_seed(CASE, suite, task_id, init_state, seed)
 
 
 def suite_order(suites) -> list[str]:

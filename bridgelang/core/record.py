@@ -19,6 +19,7 @@ import bridgelang
 from bridgelang.core.case import Case
 
 STATUSES = ("ok", "error", "refused")
+TAIL_STEPS = 50  # the window the trajectory features describe: the last 50 policy steps (2.5 s at 20 Hz)
 
 # Packages whose versions go into every record ("name in the record": "distribution").
 VERSIONED = {
@@ -44,6 +45,27 @@ def _versions() -> tuple[tuple[str, str], ...]:
 
 def versions() -> dict[str, str]:
     return dict(_versions())
+
+
+@dataclass(frozen=True)
+class TrajectoryFeatures:
+    """What the failure-mode labels read (``analysis.failure_modes``), of the episode's last
+    ``window`` steps (``runner.trajectory.trajectory_features`` computes them)."""
+
+    window: int  # the tail's length in steps (TAIL_STEPS)
+    steps_seen: int  # actions sent in the episode
+    path_m: float  # end-effector path length over the whole episode
+    tail_path_m: float  # ... over the tail
+    tail_net_m: float  # net end-effector displacement over the tail
+    tail_reversal_rate: float  # share of consecutive translation actions that point against each other
+    tail_gripper_toggles: int  # gripper open/close changes over the tail
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "TrajectoryFeatures":
+        unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ValueError(f"trajectory features with unknown fields {sorted(unknown)}; expected those of TrajectoryFeatures")
+        return cls(**data)
 
 
 @dataclass
@@ -88,7 +110,7 @@ class EpisodeRecord:
     plan_executable: float | None = None  # cleaned clauses the grammar grounds in the first frame (runner.executable)
     plan_unexecutable: list = field(default_factory=list)  # why each other clause does not ground
     # features of the trajectory's tail for the failure-mode labels (analysis.failure_modes)
-    trajectory: dict | None = None
+    trajectory: TrajectoryFeatures | None = None
     plan_s: float = 0.0
     policy_s: float = 0.0
     sim_s: float = 0.0
@@ -102,6 +124,8 @@ class EpisodeRecord:
         if self.status not in STATUSES:
             raise ValueError(f"episode status {self.status!r}: expected one of {', '.join(STATUSES)}")
         self.case_id = self.case_id or self.case.id
+        if isinstance(self.trajectory, dict):
+            self.trajectory = TrajectoryFeatures.from_dict(self.trajectory)
 
     @property
     def case(self) -> Case:

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bridgelang.cot.review import sheet_html
 from bridgelang.planners.cache import PlanCache
 from bridgelang.text.plan import Plan, PlanError, parse_strict
 
@@ -222,14 +223,14 @@ class Builder:
 
     @staticmethod
     def summary_of(out: Path) -> dict:
-        kept = _lines(out / RECORDS)
-        dropped = _lines(out / DROPPED)
+        kept = read_jsonl(out / RECORDS)
+        dropped = read_jsonl(out / DROPPED)
         reasons = Counter(r for row in dropped for r in row["reasons"][:1])  # the first reason decides
         return {"episodes": len(kept) + len(dropped), "kept": len(kept), "dropped": len(dropped),
                 "reasons": dict(reasons.most_common())}
 
 
-def _lines(path: Path) -> list[dict]:
+def read_jsonl(path: Path) -> list[dict]:
     if not path.exists():
         return []
     rows = []
@@ -243,7 +244,7 @@ def _lines(path: Path) -> list[dict]:
 
 def review_sample(out: Path, config: BuildConfig) -> list[dict]:
     """A seeded ``review_fraction`` of the kept records (at least one, when any are kept)."""
-    kept = sorted(_lines(out / RECORDS), key=lambda r: r["id"])
+    kept = sorted(read_jsonl(out / RECORDS), key=lambda r: r["id"])
     if not kept or config.review_fraction == 0:
         return []
     k = max(1, round(config.review_fraction * len(kept)))
@@ -258,7 +259,7 @@ def recheck(out: str | Path, config: BuildConfig = BuildConfig()) -> dict:
     ``moved``: how many went each way."""
     out = Path(out)
     kept, dropped, moved = [], [], Counter()
-    for row in _lines(out / RECORDS) + _lines(out / DROPPED):
+    for row in read_jsonl(out / RECORDS) + read_jsonl(out / DROPPED):
         before = row.get("reasons", [])
         if before and not before[0].startswith(("structure:", "qc:")):
             dropped.append(row)
@@ -298,8 +299,6 @@ def _write_card(out: Path, summary: dict, header: str) -> None:
 
 
 def write_sheet(out: Path, config: BuildConfig) -> Path:
-    from bridgelang.cot.review import sheet_html
-
     path = out / SHEET
     path.write_text(sheet_html(review_sample(out, config)), encoding="utf-8")
     return path

@@ -20,6 +20,14 @@ from typing import Iterator, Protocol, Sequence
 
 import numpy as np
 
+from bridgelang.demos.collect import demo_seed
+from bridgelang.envs.libero_env import LiberoEnv
+from bridgelang.envs.protocol import get_protocol
+from bridgelang.envs.snapshot import SnapshotScene, record_snapshot
+from bridgelang.envs.suites import check_suite, tasks
+from bridgelang.runner.instruct import FIRST_FRAME_CAMERA
+from bridgelang.runner.rollout import SETTLE_ACTION
+
 CAMERAS = ("images0", "images1", "images2", "images3")
 _FRAME = re.compile(r"im_(\d+)\.jpg$")
 
@@ -105,14 +113,6 @@ class LiberoSceneReader:
         self.suites, self.scenes, self.seed, self.camera_size = suites, scenes, seed, camera_size
 
     def episodes(self) -> Iterator[SourceEpisode]:
-        from bridgelang.demos.collect import demo_seed
-        from bridgelang.envs.libero_env import LiberoEnv
-        from bridgelang.envs.protocol import get_protocol
-        from bridgelang.envs.snapshot import SnapshotScene, record_snapshot
-        from bridgelang.envs.suites import check_suite, tasks
-        from bridgelang.runner.instruct import FIRST_FRAME_CAMERA
-        from bridgelang.runner.rollout import SETTLE_ACTION
-
         settle = get_protocol("openvla")
         for suite in self.suites:
             for task in tasks(check_suite(suite)):

@@ -16,6 +16,9 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from bridgelang.planners.hf import image_only_processor_class
+from bridgelang.text.prompt import DEFAULT_PROMPT
+
 SPECIAL = ["<|endoftext|>", "<|im_start|>", "<|im_end|>", "<|vision_start|>", "<|vision_end|>",
            "<|image_pad|>", "<|video_pad|>"]
 CHAT_TEMPLATE = (
@@ -68,8 +71,6 @@ def build_tokenizer(corpus: list[str], vocab_size: int = 600):
 
 def data_corpus(records: list[dict]) -> list[str]:
     """What a tokenizer for a Bridge-CoT build should know: the shared prompt, every task and text."""
-    from bridgelang.text.prompt import DEFAULT_PROMPT
-
     if not records:
         raise ValueError("no records to train a tokenizer on")
     prompt = [part["text"] for m in DEFAULT_PROMPT.messages(records[0]["task"], with_image=True) for part in m["content"]
@@ -81,8 +82,6 @@ def build(path: str | Path, corpus: list[str], size: TinySize = TinySize(), seed
     """Write a random-weight Qwen2.5-VL (model, tokenizer, image processor, chat template) to ``path``."""
     import torch
     from transformers import Qwen2_5_VLConfig, Qwen2_5_VLForConditionalGeneration, Qwen2VLImageProcessorPil
-
-    from bridgelang.planners.hf import ImageOnlyQwenProcessor
 
     path = Path(path)
     tok = build_tokenizer(corpus, size.vocab)
@@ -106,7 +105,7 @@ def build(path: str | Path, corpus: list[str], size: TinySize = TinySize(), seed
     model.generation_config.eos_token_id = ids["<|im_end|>"]
     model.generation_config.pad_token_id = ids["<|endoftext|>"]
     image_processor = Qwen2VLImageProcessorPil(min_pixels=56 * 56, max_pixels=112 * 112)
-    processor = ImageOnlyQwenProcessor(image_processor=image_processor, tokenizer=tok, chat_template=CHAT_TEMPLATE)
+    processor = image_only_processor_class()(image_processor=image_processor, tokenizer=tok, chat_template=CHAT_TEMPLATE)
     model.save_pretrained(path)
     processor.save_pretrained(path)
     (path / "TINY.json").write_text(json.dumps({"kind": "tiny random-init Qwen2.5-VL, not pretrained",

@@ -28,6 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
+from bridgelang.cot.build import DROPPED, RECORDS, read_jsonl
+from bridgelang.extras import require
+from bridgelang.planners.hf import HFPlanner, load_processor
+from bridgelang.text.clean import clean_plan
+from bridgelang.text.plan import PlanError, parse_strict
 from bridgelang.text.prompt import DEFAULT_PROMPT
 
 SECTIONS = ("objects", "relations", "subgoals")
@@ -111,11 +116,9 @@ def training_records(data: str | Path, with_qc_drops: bool = False) -> list[dict
     (the strict parser accepted them: a teacher whose subgoals name things by other words than its
     objects list, say). QC drops whole tasks when a teacher is consistently inconsistent; training
     on them is the trainer's choice, and its summary says which set it was."""
-    from bridgelang.cot.build import DROPPED, RECORDS, _lines
-
-    records = _lines(Path(data) / RECORDS)
+    records = read_jsonl(Path(data) / RECORDS)
     if with_qc_drops:
-        records += [r for r in _lines(Path(data) / DROPPED) if r["reasons"] and all(x.startswith("qc:") for x in r["reasons"])]
+        records += [r for r in read_jsonl(Path(data) / DROPPED) if r["reasons"] and all(x.startswith("qc:") for x in r["reasons"])]
     if not records:
         raise ValueError(f"{data}: {RECORDS} holds no kept records to train on")
     return sorted(records, key=lambda r: r["id"])
@@ -160,10 +163,8 @@ def weighted_loss(model, example: Example):
 
 class Trainer:
     def __init__(self, model_path: str | Path, data: str | Path, out: str | Path, config: TrainConfig = TrainConfig()):
-        from bridgelang.planners.hf import _require, load_processor
-
-        torch = _require("torch")
-        transformers = _require("transformers")
+        torch = require("torch")
+        transformers = require("transformers")
         self.config, self.out = config, Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
         records = training_records(data, config.with_qc_drops)
@@ -180,7 +181,7 @@ class Trainer:
         base = Path(model_path) if config.lora else source
         self.model = transformers.AutoModelForImageTextToText.from_pretrained(base, dtype=torch.float32)
         if config.lora:
-            peft = _require("peft", extra="train")
+            peft = require("peft", extra="train")
             if self.resumed:
                 self.model = peft.PeftModel.from_pretrained(self.model, self.checkpoint, is_trainable=True)
             else:
@@ -247,11 +248,7 @@ class Trainer:
         """The trained model as the ``hf`` planner on the held-out records."""
         from PIL import Image
 
-        from bridgelang.planners.hf import HFPlanner
-        from bridgelang.text.clean import clean_plan
-        from bridgelang.text.plan import PlanError, parse_strict
-
-        planner = HFPlanner(str(model_dir), max_new_tokens=self.config.max_new_tokens)
+        planner = HFPlanner(model_path=str(model_dir), max_new_tokens=self.config.max_new_tokens)
         strict, agreement = 0, []
         for r in self.eval_records:
             raw = planner.generate(np.asarray(Image.open(r["image"]).convert("RGB")), r["task"])[0]

@@ -16,20 +16,28 @@ the scene), so it labels the states the noise led to.
 
 from __future__ import annotations
 
-import hashlib
+import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
-from bridgelang.demos.dataset import MAX_TOKENS, Episode
+from bridgelang.core.errors import Refusal
+from bridgelang.core.seeds import DEMO, derive_seed
+from bridgelang.envs import runtime
+from bridgelang.envs.libero_env import LiberoEnv
+from bridgelang.envs.protocol import DEFAULT_SIM, get_protocol
+from bridgelang.envs.suites import get_task, init_states, tasks
+from bridgelang.policies.learned.dataset import MAX_TOKENS, DatasetWriter, Episode
+from bridgelang.policies.learned.features import Layout, state_features, token_features
+from bridgelang.policies.scripted.policy import ScriptedPolicy
+from bridgelang.runner.rollout import play_steps, settle
 
 
 def demo_seed(suite: str, task_id: int, k: int, seed: int) -> int:
     """The seed of demonstration scene ``k``: its own namespace, apart from the cases' scene seeds."""
-    key = f"bridgelang-demo/{suite}/{task_id}/{k}/{seed}".encode()
-    return int.from_bytes(hashlib.sha256(key).digest()[:4], "big")
+    return derive_seed(DEMO, suite, task_id, k, seed)
 
 
 @dataclass(frozen=True)
@@ -39,7 +47,7 @@ class CollectConfig:
     noise: float = 0.1  # std of the DART noise on the motion deltas
     noisy_fraction: float = 0.5
     protocol: str = "openvla"
-    sim: str = "fast"
+    sim: str = DEFAULT_SIM
 
 
 EVAL_STATE_TOLERANCE = 1e-6  # closer than this in every qpos coordinate counts as the same scene
@@ -62,15 +70,7 @@ def play_sampled_scenes(suite: str, task_id: int, seeds: list[int], play, counts
     itself). A refusal or an error is counted, the env rebuilt after an error, and the loop goes
     on. Returns the kept episodes; ``counts`` gains played, kept, failed, refused, errors, frames,
     equal_to_eval_state, min_distance_to_eval and seconds."""
-    from bridgelang.envs import runtime
-
     runtime.prepare()
-    from bridgelang.core.errors import Refusal
-    from bridgelang.envs.libero_env import LiberoEnv
-    from bridgelang.envs.protocol import SETTLE_ACTION, get_protocol
-    from bridgelang.envs.suites import get_task, init_states
-    from bridgelang.policies.learned.features import Layout
-
     protocol, task = get_protocol(protocol_name), get_task(suite, task_id)
     for key in ("played", "kept", "failed", "refused", "errors", "frames", "equal_to_eval_state"):
         counts.setdefault(key, 0)
@@ -89,8 +89,7 @@ def play_sampled_scenes(suite: str, task_id: int, seeds: list[int], play, counts
                 if distance < EVAL_STATE_TOLERANCE:  # never train on an evaluation scene
                     counts["equal_to_eval_state"] += 1
                     continue
-                for _ in range(protocol.settle_steps):
-                    env.step(SETTLE_ACTION)
+                settle(env, protocol)
                 layout = Layout.of(env.scene)
                 if len(layout.tokens) > MAX_TOKENS:
                     raise ValueError(f"{task.key} has {len(layout.tokens)} tokens, more than {MAX_TOKENS}")
@@ -120,8 +119,6 @@ def play_sampled_scenes(suite: str, task_id: int, seeds: list[int], play, counts
 
 def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Episode], dict]:
     """Play ``cfg.scenes`` sampled scenes of one task; (kept episodes, counts)."""
-    from bridgelang.policies.learned.features import state_features, token_features
-    from bridgelang.policies.scripted.policy import ScriptedPolicy
 
     def play(env, task, protocol, k, seed, initial, layout):
         noisy = is_noisy(k, cfg.noisy_fraction)
@@ -129,18 +126,20 @@ def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Epi
         policy = ScriptedPolicy()
         policy.reset(task.language, seed, suite=suite)
         rng = np.random.default_rng(seed)
-        for _ in range(protocol.max_steps_for(suite)):
-            obs = env.observation(task.language, privileged=True)
-            action = np.asarray(policy.act(obs), dtype=np.float64)
+
+        def noise_and_record(obs, action):
             executed = action.copy()
             if noisy:
                 executed[:6] = np.clip(executed[:6] + rng.normal(0.0, cfg.noise, 6), -1.0, 1.0)
             ep.add(state_features(env.scene), token_features(env.scene, layout), action, executed)
-            env.step(executed)
-            if env.success():
-                counts["kept_noisy"] += int(noisy)
-                return ep
-        return None
+            return executed
+
+        played = play_steps(env, policy, task.language, protocol.max_steps_for(suite), privileged=True,
+                            before_step=noise_and_record)
+        if not played.success:
+            return None
+        counts["kept_noisy"] += int(noisy)
+        return ep
 
     seeds = [demo_seed(suite, task_id, k, cfg.seed) for k in range(cfg.scenes)]
     counts = {"played_noisy": sum(is_noisy(k, cfg.noisy_fraction) for k in range(cfg.scenes)), "kept_noisy": 0}
@@ -161,8 +160,6 @@ def collect_into(root, jobs: list[tuple], worker, count_keys: tuple[str, ...], w
     """Run ``worker`` over (suite, task_id, cfg) jobs in pinned processes, writing their episodes
     into a new data set at ``root`` in job order; returns the summary's per-task counts, totals
     and seconds (the caller adds its own fields and closes ``summary["writer"]``)."""
-    from bridgelang.demos.dataset import DatasetWriter
-
     writer, per_task, start = DatasetWriter(root), {}, time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers, initializer=_pin_worker) as pool:
         for (suite, task_id), (episodes, counts) in pool.map(worker, jobs):
@@ -178,8 +175,6 @@ def collect_into(root, jobs: list[tuple], worker, count_keys: tuple[str, ...], w
 
 def collect(root, suites: list[str], cfg: CollectConfig, workers: int = 2, progress=None) -> dict:
     """Collect every task of ``suites`` into the data set at ``root``; returns the collection summary."""
-    from bridgelang.envs.suites import tasks
-
     jobs = [(s, t.task_id, cfg) for s in suites for t in tasks(s)]
     run = collect_into(root, jobs, _collect_one, ("played", "kept", "failed", "refused", "errors", "played_noisy",
                                                   "kept_noisy", "frames", "equal_to_eval_state"), workers, progress)
@@ -192,13 +187,7 @@ def collect(root, suites: list[str], cfg: CollectConfig, workers: int = 2, progr
 
 def _pin_worker() -> None:
     """One thread per worker process, each on its own core (as the bench's xdist workers)."""
-    import multiprocessing
-    import os
-
-    from bridgelang.envs import runtime
-
     runtime.prepare()
     ident = multiprocessing.current_process()._identity
-    if ident and hasattr(os, "sched_setaffinity"):
-        cores = sorted(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {cores[(ident[0] - 1) % len(cores)]})
+    if ident:
+        runtime.pin_to_core(ident[0] - 1)

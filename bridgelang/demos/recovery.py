@@ -27,19 +27,27 @@ kept only if the expert then completes the task within the step limit.
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
+from bridgelang.core.seeds import RECOVERY, derive_seed
 from bridgelang.demos.collect import collect_into, play_sampled_scenes
-from bridgelang.demos.dataset import Episode
+from bridgelang.envs.protocol import DEFAULT_SIM
+from bridgelang.envs.suites import tasks
+from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED, sha256
+from bridgelang.policies.learned.dataset import Episode
+from bridgelang.policies.learned.features import state_features, token_features
+from bridgelang.policies.learned.policy import LearnedStatePolicy
+from bridgelang.policies.scripted.policy import ScriptedPolicy
+from bridgelang.policies.scripted.skills import CLOSE_STEPS, MIN_HELD_GAP
+from bridgelang.runner.rollout import play_steps
 
 
 def recovery_seed(suite: str, task_id: int, k: int, seed: int) -> int:
     """The seed of recovery scene ``k``: a namespace apart from the demonstrations' and the cases'."""
-    key = f"bridgelang-recovery/{suite}/{task_id}/{k}/{seed}".encode()
-    return int.from_bytes(hashlib.sha256(key).digest()[:4], "big")
+    return derive_seed(RECOVERY, suite, task_id, k, seed)
 
 
 @dataclass(frozen=True)
@@ -52,7 +60,7 @@ class RecoveryConfig:
     latest_fraction: float = 0.6
     resume: bool = True  # the expert skips steps already done; else no switch after a let-go
     protocol: str = "openvla"
-    sim: str = "fast"
+    sim: str = DEFAULT_SIM
 
 
 COUNTS = ("played", "kept", "failed", "refused", "errors", "switched_missed_grasp", "switched_random",
@@ -63,8 +71,6 @@ class SwitchRule:
     """When control passes from the learner to the expert (see the module's docstring)."""
 
     def __init__(self, random_step: int, after_let_go: bool = False):
-        from bridgelang.policies.scripted.skills import CLOSE_STEPS
-
         self.random_step = random_step
         self.after_let_go = after_let_go
         self.closed_for = 0
@@ -74,8 +80,6 @@ class SwitchRule:
 
     def update(self, scene, step: int, action) -> str | None:
         """After the learner's ``action`` at ``step``: the switch's reason, or None to go on."""
-        from bridgelang.policies.scripted.skills import MIN_HELD_GAP
-
         closed = action[6] > 0
         self.closed_for = self.closed_for + 1 if closed else 0
         gap = scene.gripper_gap()
@@ -95,10 +99,6 @@ class SwitchRule:
 
 def recover_task(suite: str, task_id: int, cfg: RecoveryConfig) -> tuple[list[Episode], dict]:
     """Play ``cfg.scenes`` sampled scenes of one task with a takeover each; (kept episodes, counts)."""
-    from bridgelang.policies.learned.features import state_features, token_features
-    from bridgelang.policies.learned.policy import LearnedStatePolicy
-    from bridgelang.policies.scripted.policy import ScriptedPolicy
-
     learner = LearnedStatePolicy(checkpoint=cfg.checkpoint, replan=cfg.replan)
     counts = {k: 0 for k in COUNTS}
 
@@ -107,34 +107,31 @@ def recover_task(suite: str, task_id: int, cfg: RecoveryConfig) -> tuple[list[Ep
         rng = np.random.default_rng(seed)
         rule = SwitchRule(int(rng.integers(cfg.earliest, max(cfg.earliest + 1, int(cfg.latest_fraction * limit)))),
                           after_let_go=cfg.resume)
-        learner.reset(task.language, seed, suite=suite)
-        step, reason, outcome = 0, None, None
-        while step < limit and reason is None:
-            action = learner.act(env.observation(task.language, privileged=True))
-            env.step(action)
-            step += 1
-            if env.success():
-                outcome = "learner_succeeded"
-                break
+        reason = None
+
+        def takeover(env, step, action):
+            nonlocal reason
             reason = rule.update(env.scene, step, action)
-            if rule.let_go and not cfg.resume:
-                outcome = "learner_let_go"
-                break
-        if reason is None:
-            counts[outcome or "no_switch"] += 1
+            return reason is not None or (rule.let_go and not cfg.resume)
+
+        learner.reset(task.language, seed, suite=suite)
+        learned = play_steps(env, learner, task.language, limit, privileged=True, after_step=takeover)
+        if learned.success or reason is None:
+            gave_up = rule.let_go and not cfg.resume
+            counts["learner_succeeded" if learned.success else "learner_let_go" if gave_up else "no_switch"] += 1
             return False
         counts[f"switched_{reason}"] += 1
         ep = Episode(suite, task_id, task.language, seed, 0.0, layout.names, initial,
-                     extra={"source": "recovery", "switch_step": step, "switch_reason": reason})
+                     extra={"source": "recovery", "switch_step": learned.steps, "switch_reason": reason})
         expert = ScriptedPolicy(resume=cfg.resume)
         expert.reset(task.language, seed, suite=suite)
-        for _ in range(limit - step):
-            action = np.asarray(expert.act(env.observation(task.language, privileged=True)), dtype=np.float64)
+
+        def record(obs, action):
             ep.add(state_features(env.scene), token_features(env.scene, layout), action, action)
-            env.step(action)
-            if env.success():
-                return ep
-        return None
+            return action
+
+        played = play_steps(env, expert, task.language, limit - learned.steps, privileged=True, before_step=record)
+        return ep if played.success else None
 
     seeds = [recovery_seed(suite, task_id, k, cfg.seed) for k in range(cfg.scenes)]
     kept = play_sampled_scenes(suite, task_id, seeds, play, counts, protocol_name=cfg.protocol, sim=cfg.sim)
@@ -147,11 +144,6 @@ def _recover_one(args):
 
 def collect_recovery(root, suites: list[str], cfg: RecoveryConfig, workers: int = 2, progress=None) -> dict:
     """Recovery episodes for every task of ``suites`` into the data set at ``root``; the summary."""
-    from pathlib import Path
-
-    from bridgelang.envs.suites import tasks
-    from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED, sha256
-
     checkpoint = NAMED.get(cfg.checkpoint) or cfg.checkpoint or str(DEFAULT)
     jobs = [(s, t.task_id, cfg) for s in suites for t in tasks(s)]
     run = collect_into(root, jobs, _recover_one, COUNTS, workers, progress)

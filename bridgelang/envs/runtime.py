@@ -45,11 +45,16 @@ def prepare() -> None:
     ensure_robosuite_macros()
 
 
-def pin_worker_to_core(worker: str) -> None:
-    """Pin an xdist worker (``gw0``, ``gw1``, ...) to one core of those this process may use:
-    two unpinned simulator processes on two cores run slower than one (the scheduler moves them
-    and they share caches)."""
-    if not worker.startswith("gw") or not hasattr(os, "sched_setaffinity"):
+def pin_to_core(index: int) -> None:
+    """Pin this process to the ``index``-th (modulo) of the cores it may use: two unpinned
+    simulator processes on two cores run slower than one (the scheduler moves them and they
+    share caches). Used by the bench's xdist workers and the collectors' process pools."""
+    if not hasattr(os, "sched_setaffinity"):
         return
     cores = sorted(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, {cores[int(worker[2:]) % len(cores)]})
+    os.sched_setaffinity(0, {cores[index % len(cores)]})
+
+
+def xdist_worker_index(worker: str) -> int | None:
+    """``gw3`` -> 3; None outside an xdist worker."""
+    return int(worker[2:]) if worker.startswith("gw") and worker[2:].isdigit() else None

@@ -11,36 +11,24 @@ from __future__ import annotations
 
 import functools
 import hashlib
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from bridgelang.extras import require
+from bridgelang.options import coerce, option
 from bridgelang.planners import PlannerInfo
 from bridgelang.planners.result import Completion, PlanResult, config_hash, error_result, timed_plan
 from bridgelang.text.lenient import find_repetition
-from bridgelang.text.prompt import DEFAULT_PROMPT, PlannerPrompt
+from bridgelang.text.prompt import DEFAULT_PROMPT
 
 DTYPES = ("float32", "bfloat16", "float16", "auto")
 GUARD_EVERY = 8  # tokens between repetition checks
 
 
-class MissingExtraError(ImportError):
-    """A backend's packages are not installed; the message says which pip install fixes it."""
-
-
-def _require(module: str, extra: str = "hf"):
-    import importlib
-
-    try:
-        return importlib.import_module(module)
-    except ImportError as exc:
-        raise MissingExtraError(
-            f"the {extra} planner needs {module!r} ({exc}); install it with: pip install -e '.[{extra}]'"
-        ) from exc
-
-
 @functools.cache  # one class, however often it is asked for
-def _processor_class():
+def image_only_processor_class():
     from transformers import Qwen2_5_VLProcessor
 
     class ImageOnlyQwenProcessor(Qwen2_5_VLProcessor):
@@ -56,19 +44,13 @@ def _processor_class():
     return ImageOnlyQwenProcessor
 
 
-def __getattr__(name):  # ``ImageOnlyQwenProcessor`` is built on first use: transformers is heavy
-    if name == "ImageOnlyQwenProcessor":
-        return _processor_class()
-    raise AttributeError(name)
-
-
 def load_processor(path: Path):
     from transformers import AutoProcessor
 
     try:
         import torchvision  # noqa: F401  - the stock processor needs it for its video half
     except ImportError:
-        cls = _processor_class()
+        cls = image_only_processor_class()
         return cls.from_pretrained(path)
     return AutoProcessor.from_pretrained(path)
 
@@ -101,27 +83,38 @@ class RepetitionGuard:
         return torch.full((input_ids.shape[0],), self.tripped, dtype=torch.bool, device=input_ids.device)
 
 
+@dataclass(frozen=True)
+class HFOptions:
+    model_path: str = option(help="a transformers model directory (config.json, weights, processor)")
+    max_new_tokens: int = option(256, help="generation length; a reply cut there is a truncated plan")
+    dtype: str = option("float32", help=f"one of {', '.join(DTYPES)}")
+    device: str = option("cpu", help="torch device")
+
+    def __post_init__(self):
+        if self.max_new_tokens < 1:
+            raise ValueError(f"max_new_tokens must be >= 1, got {self.max_new_tokens!r}")
+        if self.dtype not in DTYPES:
+            raise ValueError(f"dtype must be one of {', '.join(DTYPES)}, got {self.dtype!r}")
+
+
 class HFPlanner:
     info = PlannerInfo("hf", "vlm", needs_image=True, description="image-text-to-text model in transformers")
 
-    def __init__(self, model_path: str, max_new_tokens: int | str = 256, dtype: str = "float32",
-                 device: str = "cpu", prompt: PlannerPrompt = DEFAULT_PROMPT):
-        self.path = Path(model_path).expanduser()
+    Options = HFOptions
+
+    def __init__(self, **options):
+        self.options = o = coerce(HFOptions, options, "planner 'hf'")
+        self.path = Path(o.model_path).expanduser()
         if not (self.path / "config.json").is_file():
             raise FileNotFoundError(f"hf planner: no model at {str(self.path)!r} (expected a directory with config.json)")
-        self.max_new_tokens = int(max_new_tokens)
-        if self.max_new_tokens < 1:
-            raise ValueError(f"max_new_tokens must be >= 1, got {max_new_tokens!r}")
-        if dtype not in DTYPES:
-            raise ValueError(f"dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
-        self.dtype, self.device, self.prompt = dtype, device, prompt
-        torch = _require("torch")
-        transformers = _require("transformers")
+        self.max_new_tokens, self.dtype, self.device, self.prompt = o.max_new_tokens, o.dtype, o.device, DEFAULT_PROMPT
+        torch = require("torch")
+        transformers = require("transformers")
         self.processor = load_processor(self.path)
-        torch_dtype = "auto" if dtype == "auto" else getattr(torch, dtype)
-        self.model = transformers.AutoModelForImageTextToText.from_pretrained(self.path, dtype=torch_dtype).to(device).eval()
+        torch_dtype = "auto" if o.dtype == "auto" else getattr(torch, o.dtype)
+        self.model = transformers.AutoModelForImageTextToText.from_pretrained(self.path, dtype=torch_dtype).to(o.device).eval()
         self.config_hash = config_hash({"planner": "hf", "model": str(self.path.resolve()), "weights": weights_digest(self.path),
-                                        "max_new_tokens": self.max_new_tokens, "dtype": dtype, "prompt": prompt.digest})
+                                        "max_new_tokens": self.max_new_tokens, "dtype": o.dtype, "prompt": self.prompt.digest})
 
     def generate(self, image: np.ndarray, task: str) -> tuple[str, bool]:
         completion, looped = self._generate(image, task)

@@ -16,9 +16,12 @@ import base64
 import io
 import os
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 
+from bridgelang.extras import require
+from bridgelang.options import coerce, option
 from bridgelang.planners import PlannerInfo
 from bridgelang.planners.result import Completion, PlanResult, config_hash, error_result, timed_plan
 from bridgelang.text.prompt import DEFAULT_PROMPT, PlannerPrompt
@@ -43,28 +46,40 @@ def chat_messages(prompt: PlannerPrompt, task: str, image: np.ndarray) -> list[d
     return messages
 
 
+@dataclass(frozen=True)
+class OpenAIOptions:
+    base_url: str = option("http://127.0.0.1:8000/v1", transport=True, help="the server's /v1 address")
+    model: str = option("planner", help="the served model's name (what the run's config hash names)")
+    api_key_env: str = option("OPENAI_API_KEY", transport=True, help="the environment variable holding the key")
+    timeout_s: float = option(60.0, transport=True)
+    retries: int = option(3, transport=True)
+    max_tokens: int = option(256, help="generation length; a reply cut there is a truncated plan")
+    seed: int | None = option(None, help="passed to the server (changes what a sampling server writes)")
+    concurrency: int = option(4, transport=True, help="requests in flight when plans are pre-generated")
+
+    def __post_init__(self):
+        if not self.base_url.startswith(("http://", "https://")):
+            raise ValueError(f"base_url must start with http:// or https://, got {self.base_url!r}")
+        if self.concurrency < 1:
+            raise ValueError(f"need concurrency >= 1, got {self.concurrency}")
+        if self.max_tokens < 1:
+            raise ValueError(f"need max_tokens >= 1, got {self.max_tokens}")
+
+
 class OpenAIPlanner:
     info = PlannerInfo("openai", "vlm", needs_image=True, description="OpenAI-compatible chat completions server")
 
-    def __init__(self, base_url: str = "http://127.0.0.1:8000/v1", model: str = "planner",
-                 api_key_env: str = "OPENAI_API_KEY", timeout_s: float | str = 60.0, retries: int | str = 3,
-                 max_tokens: int | str = 256, seed: int | str | None = None, concurrency: int | str = 4,
-                 prompt: PlannerPrompt = DEFAULT_PROMPT):
-        if not base_url.startswith(("http://", "https://")):
-            raise ValueError(f"base_url must start with http:// or https://, got {base_url!r}")
-        self.base_url, self.model, self.prompt = base_url.rstrip("/"), model, prompt
-        self.max_tokens, self.concurrency = int(max_tokens), int(concurrency)
-        self.seed = None if seed in (None, "", "none") else int(seed)
-        if self.concurrency < 1:
-            raise ValueError(f"need concurrency >= 1, got {concurrency}")
-        if self.max_tokens < 1:
-            raise ValueError(f"need max_tokens >= 1, got {max_tokens}")
+    Options = OpenAIOptions
+
+    def __init__(self, **options):
+        self.options = o = coerce(OpenAIOptions, options, "planner 'openai'")
+        self.base_url, self.model, self.prompt = o.base_url.rstrip("/"), o.model, DEFAULT_PROMPT
+        self.max_tokens, self.concurrency, self.seed = o.max_tokens, o.concurrency, o.seed
         self.attempts = 0  # requests sent, retries included
-        self.client = _client(self.base_url, os.environ.get(api_key_env) or NO_KEY, float(timeout_s), int(retries),
-                              self._count)
+        self.client = _client(self.base_url, os.environ.get(o.api_key_env) or NO_KEY, o.timeout_s, o.retries, self._count)
         # the key itself is never recorded; the seed changes what a sampling server writes
-        self.config_hash = config_hash({"planner": "openai", "base_url": self.base_url, "model": model,
-                                        "max_tokens": self.max_tokens, "seed": self.seed, "prompt": prompt.digest})
+        self.config_hash = config_hash({"planner": "openai", "base_url": self.base_url, "model": o.model,
+                                        "max_tokens": self.max_tokens, "seed": self.seed, "prompt": self.prompt.digest})
 
     def _count(self, request) -> None:
         self.attempts += 1
@@ -90,10 +105,8 @@ class OpenAIPlanner:
 
 
 def _client(base_url: str, api_key: str, timeout_s: float, retries: int, on_request):
-    from bridgelang.planners.hf import _require
-
-    httpx2 = _require("httpx2", extra="openai")
-    OpenAI = _require("openai", extra="openai").OpenAI
+    httpx2 = require("httpx2", extra="openai")
+    OpenAI = require("openai", extra="openai").OpenAI
 
     # a connection pool as large as any plan_many may need; every attempt is counted
     http = httpx2.Client(timeout=timeout_s, event_hooks={"request": [on_request]},

@@ -16,10 +16,16 @@ has to see.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from bridgelang.grounding.phrases import GroundingError, candidates, split_conjunction
+from bridgelang.grounding.places import owned_region
+from bridgelang.options import coerce, option
 from bridgelang.planners import PlannerInfo
 from bridgelang.planners.result import PlanResult, config_hash, error_result, timed_plan
+from bridgelang.text.grammar import Skill, compile_instruction, noun_phrase
 
 COLOURS = ("black", "white", "red", "yellow", "green", "blue", "orange", "brown", "grey", "gray",
            "pink", "purple", "silver", "wooden", "chocolate")
@@ -33,14 +39,26 @@ RELATION_WORDS = {"on": "on", "in": "in", "right_of": "to the right of", "left_o
                   "behind": "behind", "to": "to"}
 
 
+@dataclass(frozen=True)
+class SceneOptions:
+    neighbours: int = option(NEIGHBOURS, help="relations kept per object")
+
+    def __post_init__(self):
+        if self.neighbours < 0:
+            raise ValueError(f"neighbours must be >= 0, got {self.neighbours}")
+
+
 class ScenePlanner:
     info = PlannerInfo("scene", "oracle-perception", needs_image=False, privileged=True,
                        description="scene-grounded planner: privileged object poses, never the BDDL goal "
                                    "(oracle perception, not a VLM)")
 
-    def __init__(self, neighbours: int = NEIGHBOURS):
-        self.neighbours = neighbours
-        self.config_hash = config_hash({"planner": "scene", "version": 1, "neighbours": neighbours})
+    Options = SceneOptions
+
+    def __init__(self, **options):
+        self.options = coerce(SceneOptions, options, "planner 'scene'")
+        self.neighbours = self.options.neighbours
+        self.config_hash = config_hash({"planner": "scene", "version": 1, "neighbours": self.neighbours})
 
     def plan(self, image, task: str, scene=None) -> PlanResult:
         ids = dict(planner_id=self.info.name, config_hash=self.config_hash)
@@ -106,8 +124,6 @@ def subgoals_for(task: str, scene=None) -> list[str]:
     """The instruction as numbered subgoal texts, "it" resolved to what it stands for. With the
     scene, "place soup and sauce in basket" becomes one placement per object there, and a place
     named without its owner ("back compartment") gets it."""
-    from bridgelang.text.grammar import compile_instruction  # pure text, no simulator
-
     out, last, target = [], None, None
     for s in _in_scene(compile_instruction(task), scene):
         obj = s.obj if s.obj not in (None, "it") else (last if s.verb in ("pick", "place", "push") else target)
@@ -132,9 +148,6 @@ def _in_scene(skills, scene):
     if scene is None:
         yield from skills
         return
-    from bridgelang.policies.scripted.grounding import GroundingError, candidates, split_conjunction
-    from bridgelang.policies.scripted.targets import owned_region
-    from bridgelang.text.grammar import Skill, _noun
 
     for s in skills:
         target = s.target
@@ -142,7 +155,7 @@ def _in_scene(skills, scene):
             try:
                 candidates(scene, target)
             except GroundingError:
-                target = _noun(owned_region(scene, target) or target)
+                target = noun_phrase(owned_region(scene, target) or target)
         parts = split_conjunction(scene, s.obj) if s.verb == "place" and s.obj and " and " in s.obj else [s.obj]
         for obj in parts:
             yield Skill(s.verb, obj=obj, relation=s.relation, target=target, qualifier=s.qualifier)

@@ -16,6 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
+from bridgelang.options import identity
 from bridgelang.registry import Registry
 
 
@@ -40,8 +41,28 @@ def served_info(info: PolicyInfo, served: dict) -> PolicyInfo:
     return replace(info, kind="stand-in", description=f"{info.description}; the server hosts {served.get('policy')!r}, a stand-in")
 
 
+def served_model(answer: dict) -> dict:
+    """What a server's health or metadata answer says identifies the model it hosts (``serve-policy``
+    sends ``model``; an older one only the policy's name; OpenVLA's ``deploy.py`` nothing)."""
+    model = answer.get("model")
+    if isinstance(model, dict) and model:
+        return {str(k): str(v) for k, v in model.items()}
+    return {"policy": str(answer["policy"])} if answer.get("policy") else {}
+
+
+def model_identity(policy) -> dict[str, str]:
+    """What a server says identifies the model it hosts: the policy's name, the options that
+    change what it does, and what its checkpoint says of itself (``checkpoint_identity``)."""
+    options = getattr(policy, "options", None)
+    out = {"policy": policy.info.name, **(identity(options) if options is not None else {})}
+    own = getattr(policy, "checkpoint_identity", None)
+    return {**out, **own()} if own is not None else out
+
+
 class Policy(Protocol):
     info: PolicyInfo
+    Options: type  # its frozen options dataclass (bridgelang.options); the registry coerces into it
+    served: dict  # optional: what its server said identifies the model (set by health(); {} in-process)
 
     def health(self) -> None:
         """Raise ``core.errors.BackendUnavailable`` with what to do if the backend is not there.

@@ -19,11 +19,15 @@ from __future__ import annotations
 
 import hashlib
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
+from bridgelang.envs.protocol import base_suite
+from bridgelang.options import coerce, option
 from bridgelang.policies import PolicyInfo
 from bridgelang.policies.actions import openvla_gripper_to_env
+from bridgelang.policies.openvla.preprocess import openvla_image
 
 UNNORM_KEYS = {f"{s}_no_noops": 0.5 + 0.1 * i
                for i, s in enumerate(("libero_spatial", "libero_object", "libero_goal", "libero_10"))}
@@ -83,6 +87,16 @@ def openpi_model_chunk(obs: dict) -> dict:
     return {"actions": np.concatenate([chunk, np.full((CHUNK, 1), gripper)], axis=1)}
 
 
+@dataclass(frozen=True)
+class StandinOptions:
+    latency_ms: float = option(0.0, help="a model call's simulated latency (the batching benchmark)")
+    center_crop: bool = option(True, help="centre-crop the image as image_aug checkpoints are given it")
+
+    def __post_init__(self):
+        if self.latency_ms < 0:
+            raise ValueError(f"latency_ms must be >= 0, got {self.latency_ms}")
+
+
 class StandinImagePolicy:
     """The stand-in as a policy in-process (no server) and as the model ``serve-policy`` hosts.
 
@@ -93,11 +107,12 @@ class StandinImagePolicy:
     info = PolicyInfo("standin-image", "stand-in", needs_cameras=True, privileged=False, deterministic=True,
                       description="deterministic image+text -> action function; a stand-in for tests, not a VLA")
 
-    def __init__(self, latency_ms: float | str = 0.0, center_crop: bool | str = True):
-        self.latency_s = float(latency_ms) / 1000.0
-        if self.latency_s < 0:
-            raise ValueError(f"latency_ms must be >= 0, got {latency_ms}")
-        self.center_crop = str(center_crop).lower() not in ("0", "false", "no")
+    Options = StandinOptions
+
+    def __init__(self, **options):
+        self.options = coerce(StandinOptions, options, "policy 'standin-image'")
+        self.latency_s = self.options.latency_ms / 1000.0
+        self.center_crop = self.options.center_crop
         self.calls = 0  # model calls (batches), for the batching benchmark
         self._instruction, self._key = "", None
 
@@ -106,13 +121,9 @@ class StandinImagePolicy:
         pass
 
     def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
-        from bridgelang.envs.protocol import base_suite
-
         self._instruction, self._key = instruction, f"{base_suite(suite)}_no_noops" if suite else None
 
     def act(self, obs) -> np.ndarray:
-        from bridgelang.policies.openvla.preprocess import openvla_image
-
         image = openvla_image(obs.images["agentview"], center_crop=self.center_crop)
         return openvla_gripper_to_env(self.act_batch([{"image": image, "instruction": self._instruction,
                                                        "unnorm_key": self._key}])[0])

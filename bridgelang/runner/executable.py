@@ -15,8 +15,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from bridgelang.policies.scripted.grounding import GroundingError, candidates, ground_object
-from bridgelang.policies.scripted.targets import resolve_place
+from bridgelang.grounding.phrases import GroundingError, candidates, ground_object
+from bridgelang.grounding.places import resolve_place
 from bridgelang.text.clean import SEPARATOR
 from bridgelang.text.grammar import LanguageError, compile_clause, normalise
 

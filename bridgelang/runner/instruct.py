@@ -1,16 +1,46 @@
-"""From the first frame to the policy's instruction: plan once, clean, fuse for the mode.
+"""From the first frame to the policy's instruction: plan once, clean once, fuse for the mode.
 
-A planner error or a degenerate plan never silently becomes mode ``none``: the record keeps
-the plan's status and findings, the policy gets the task alone, and ``plan_fallback`` says so.
+``Instructor`` returns an ``Instruction``: the final instruction and everything the record
+keeps of the plan (raw, cleaned, status, findings, executability). The plan is cleaned here,
+once, and ``text.fuse`` takes the cleaned text. A planner error or a degenerate plan never
+silently becomes mode ``none``: the instruction keeps the plan's status and findings, the
+policy gets the task alone, and ``plan_fallback`` says so.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
+from bridgelang.core.case import Case
 from bridgelang.runner.executable import plan_executability
 from bridgelang.text.clean import clean_plan
 from bridgelang.text.fuse import fuse
 
 FIRST_FRAME_CAMERA = "agentview"
+
+
+@dataclass
+class Instruction:
+    """What the policy was told and the plan behind it: the record's instruction and plan fields."""
+
+    instruction: str  # exactly what the policy receives
+    plan_status: str | None = None  # None when the mode needs no plan
+    plan_raw: str | None = None
+    plan_cleaned: str | None = None
+    plan_findings: list = field(default_factory=list)
+    plan_cached: bool | None = None
+    plan_error: str | None = None
+    plan_fallback: bool = False
+    plan_executable: float | None = None
+    plan_unexecutable: list = field(default_factory=list)
+
+
+class InstructionFailed(Exception):
+    """Fusing failed after the plan was made: the episode is an error, the plan fields are kept."""
+
+    def __init__(self, instruction: Instruction):
+        super().__init__("the instruction could not be made from the plan")
+        self.instruction = instruction
 
 
 def first_frame(env, info, task: str):
@@ -24,21 +54,25 @@ class Instructor:
     def __init__(self, planner, mode: str):
         self.planner, self.mode = planner, mode
 
-    def __call__(self, env, record) -> None:
-        record.instruction = record.task
+    def __call__(self, env, case: Case, task: str) -> Instruction:
         if self.mode == "none":
-            return
-        image, scene = first_frame(env, self.planner.info, record.task)
-        result = self.planner.plan(image, record.task, scene)
-        record.plan_status, record.plan_raw = result.status, result.raw
-        record.plan_findings = [f.code for f in result.findings]
-        record.plan_cached, record.plan_error = result.cached, result.error or result.degenerate
+            return Instruction(instruction=task)
+        image, scene = first_frame(env, self.planner.info, task)
+        result = self.planner.plan(image, task, scene)
+        out = Instruction(instruction=task, plan_status=result.status, plan_raw=result.raw,
+                          plan_findings=[f.code for f in result.findings], plan_cached=result.cached,
+                          plan_error=result.error or result.degenerate)
         if result.plan is None:
-            record.plan_fallback = True
-            return
-        record.plan_cleaned = clean_plan(result.plan)
-        record.plan_executable, record.plan_unexecutable = executability(record.plan_cleaned, env)
-        record.instruction = fuse(record.task, self.mode, result.plan, init_state=record.init_state, seed=record.seed)
+            out.plan_fallback = True
+            return out
+        try:
+            out.plan_cleaned = clean_plan(result.plan)
+            out.plan_executable, out.plan_unexecutable = executability(out.plan_cleaned, env)
+            out.instruction = fuse(task, self.mode, result.plan, out.plan_cleaned, init_state=case.init_state,
+                                   seed=case.seed)
+        except Exception as exc:  # noqa: BLE001 - the episode's error; what was planned stays on record
+            raise InstructionFailed(out) from exc
+        return out
 
 
 def executability(cleaned: str, env) -> tuple[float | None, list[str]]:

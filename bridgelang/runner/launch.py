@@ -15,6 +15,9 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from bridgelang.core.store import RECORDS
+from bridgelang.runner.merge import merge_runs
+
 EXECUTORS = ("local", "slurm")
 
 
@@ -39,12 +42,19 @@ def shard_run_id(run_id: str, index: int, count: int) -> str:
     return f"{run_id}-shard{index}of{count}"
 
 
+@dataclass(frozen=True)
+class LaunchResult:
+    run_dir: str  # the merged run
+    episodes: int  # episodes merged
+    shard_exit_codes: tuple[int | None, ...]  # None: the shard's job crashed
+    failed: tuple[str, ...]  # per failed shard: why, and its log
+    shards: tuple[str, ...]  # the shards' run ids
+
+
 def launch(bench_args: list[str], *, shards: int, run_id: str, reports_dir: Path, executor: str = "local",
-           slurm: dict | None = None, root: Path | None = None) -> dict:
+           slurm: dict | None = None, root: Path | None = None) -> LaunchResult:
     """Run the shards, wait for them, merge what finished into ``reports_dir/run_id``."""
     import submitit
-
-    from bridgelang.runner.merge import merge_runs
 
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; available: {', '.join(EXECUTORS)}")
@@ -67,7 +77,6 @@ def launch(bench_args: list[str], *, shards: int, run_id: str, reports_dir: Path
         except Exception as exc:  # noqa: BLE001 - a crashed shard is reported, the others still merge
             codes.append(None)
             failed.append(f"{spec.shard}: {type(exc).__name__}: {str(exc)[-500:]} (log: {job.paths.stdout})")
-    finished = [reports_dir / s.run_id for s in jobs_spec if (reports_dir / s.run_id / "episodes.jsonl").exists()]
-    meta, n = merge_runs(finished, reports_dir / run_id) if finished else ({}, 0)
-    return {"run_dir": str(reports_dir / run_id), "episodes": n, "shard_exit_codes": codes, "failed": failed,
-            "shards": [s.run_id for s in jobs_spec]}
+    finished = [reports_dir / s.run_id for s in jobs_spec if (reports_dir / s.run_id / RECORDS).exists()]
+    n = merge_runs(finished, reports_dir / run_id)[1] if finished else 0
+    return LaunchResult(str(reports_dir / run_id), n, tuple(codes), tuple(failed), tuple(s.run_id for s in jobs_spec))

@@ -7,17 +7,19 @@ cannot have two outcomes, and a stochastic policy's disagreement must not be set
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
-from bridgelang.runner.store import RECORDS, append_record, read_run, write_meta
+from bridgelang.core.run import MergedFrom, RunMeta
+from bridgelang.core.store import RECORDS, append_record, read_run, write_meta
 
 
 class MergeError(ValueError):
     pass
 
 
-def merge_runs(run_dirs: list[Path], out_dir: Path) -> tuple[dict, int]:
+def merge_runs(run_dirs: list[Path], out_dir: Path) -> tuple[RunMeta, int]:
     """Write the merged run into ``out_dir``; returns its run.json and its number of records."""
     if not run_dirs:
         raise MergeError("nothing to merge: give at least one run directory")
@@ -25,9 +27,9 @@ def merge_runs(run_dirs: list[Path], out_dir: Path) -> tuple[dict, int]:
     if (out_dir / RECORDS).exists():
         raise MergeError(f"{out_dir} already holds a run; merge into a new directory")
     runs = [(Path(d), *read_run(d)) for d in run_dirs]
-    hashes = {meta.get("config_hash") for _, meta, _ in runs}
+    hashes = {meta.config_hash for _, meta, _ in runs}
     if len(hashes) != 1 or None in hashes:
-        listing = ", ".join(f"{d.name}: {meta.get('config_hash')}" for d, meta, _ in runs)
+        listing = ", ".join(f"{d.name}: {meta.config_hash}" for d, meta, _ in runs)
         raise MergeError(f"runs of different configurations cannot be merged ({listing})")
     merged, source = {}, {}
     for d, _, records in runs:
@@ -39,9 +41,8 @@ def merge_runs(run_dirs: list[Path], out_dir: Path) -> tuple[dict, int]:
             merged.setdefault(r.case_id, r)
             source.setdefault(r.case_id, d)
     first = runs[0][1]
-    meta = {**first, "run_id": out_dir.name, "shard": None, "merged_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "merged_from": [{"run_id": m["run_id"], "commit": m.get("commit"), "shard": m.get("shard"),
-                             "episodes": len(rs)} for _, m, rs in runs]}
+    meta = dataclasses.replace(first, run_id=out_dir.name, shard=None, merged_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                               merged_from=tuple(MergedFrom(m.run_id, m.commit, m.shard, len(rs)) for _, m, rs in runs))
     write_meta(out_dir, meta)
     for r in sorted(merged.values(), key=lambda r: r.case):
         append_record(out_dir / RECORDS, r)

@@ -10,18 +10,20 @@ Rendering reads the simulator without changing it, so turning the camera on chan
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 from bridgelang.core.case import Case
-from bridgelang.core.config import RunConfig
 from bridgelang.core.record import EpisodeRecord
-from bridgelang.planners import NoPlanner
+from bridgelang.core.store import VIDEOS, append_line, read_run
+from bridgelang.envs.libero_env import CAMERAS
+from bridgelang.planners import PLANNERS, NoPlanner, PlannerInfo
 from bridgelang.planners.result import error_result, result_from_text
-from bridgelang.runner.store import VIDEOS, append_line, read_run
-
-VIDEO_CAMERA = "agentview"
-FPS = 20  # the control rate
+from bridgelang.policies import POLICIES
+from bridgelang.runner.config import RunConfig
+from bridgelang.runner.session import BenchSession
+from bridgelang.runner.video import VIDEO_CAMERA, VideoRecorder
 
 
 class RecordedPlanner:
@@ -68,57 +70,29 @@ def _outcome(r: EpisodeRecord) -> str:
     return r.status if r.status != "ok" else ("success" if r.success else "failure")
 
 
-class VideoRecorder:
-    """Collects the video camera's frame after the settle and after every step."""
-
-    def __init__(self):
-        self.frames = []
-
-    def __call__(self, env) -> None:
-        image = env.observation("", privileged=False).images.get(VIDEO_CAMERA)
-        if image is not None:
-            self.frames.append(image)
-
-    def write(self, path: Path) -> Path:
-        try:
-            import imageio_ffmpeg
-        except ImportError:
-            raise RuntimeError("videos need imageio-ffmpeg: install it with: pip install 'bridgelang[video]'") from None
-        if not self.frames:
-            raise RuntimeError("no frames were rendered: the env has no camera")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        h, w = self.frames[0].shape[:2]
-        writer = imageio_ffmpeg.write_frames(str(path), (w, h), fps=FPS, quality=7, macro_block_size=16)
-        writer.send(None)
-        for frame in self.frames:
-            writer.send(frame.tobytes())
-        writer.close()
-        return path
-
-
 class Replayer:
     """Plays cases of one recorded run again, one env per task (reused like the bench's)."""
 
     def __init__(self, run_dir: Path):
-        from bridgelang.runner.session import BenchSession, build_policy
-
         self.run_dir = Path(run_dir)
         self.meta, records = read_run(self.run_dir)
+        if not self.meta.run_config:
+            raise ValueError(f"run {self.meta.run_id!r} records no run_config in its run.json: it cannot be replayed")
         self.records = {r.case_id: r for r in records}  # a case recorded twice: its last record
-        self.run_config = RunConfig.from_record(self.meta["run_config"])
-        self.notes = []
-        if self.run_config.hash != self.meta.get("config_hash"):
-            self.notes.append(f"note: replaying under config {self.run_config.hash}, the run recorded "
-                              f"{self.meta.get('config_hash')}: " + "; ".join(self.run_config.differences(self.meta["run_config"])))
-        needs_cameras = build_policy(self.run_config).info.needs_cameras
-        cameras = ("agentview", "robot0_eye_in_hand") if needs_cameras else (VIDEO_CAMERA,)
-        self.session = BenchSession(self.run_config, f"replay-{self.meta['run_id']}", self.run_dir / "replays",
+        self.run_config = RunConfig.from_record(self.meta.run_config)
+        needs_cameras = POLICIES.factory(self.run_config.policy).info.needs_cameras
+        cameras = CAMERAS if needs_cameras else (VIDEO_CAMERA,)
+        self.session = BenchSession(self.run_config, f"replay-{self.meta.run_id}", self.run_dir / "replays",
                                     planner=NoPlanner(), cameras=True, camera_names=cameras)
+        self.notes = []
+        if self.session.config_hash != self.meta.config_hash:
+            self.notes.append(f"note: replaying under config {self.session.config_hash}, the run recorded "
+                              f"{self.meta.config_hash}: " + "; ".join(self.session.run_config.differences(self.meta.run_config)))
 
     def record_of(self, case_id: str) -> EpisodeRecord:
         Case.parse(case_id)
         if case_id not in self.records:
-            raise ValueError(f"case {case_id!r} is not in run {self.meta['run_id']} ({len(self.records)} cases recorded)")
+            raise ValueError(f"case {case_id!r} is not in run {self.meta.run_id} ({len(self.records)} cases recorded)")
         return self.records[case_id]
 
     def replay(self, case_id: str, video: Path | None = None) -> Replayed:
@@ -135,8 +109,6 @@ class Replayer:
 
 def _planner_info(run: RunConfig):
     """The run's planner's labels, without building it (it may be a model or a server)."""
-    from bridgelang.planners import PLANNERS, PlannerInfo
-
     factory = PLANNERS.factory(run.planner)
     info = getattr(factory, "info", None)
     return info if isinstance(info, PlannerInfo) else PlannerInfo(run.planner, "unknown", needs_image=False)
@@ -167,29 +139,6 @@ def replay_run(run_dir: Path, which: str = "failures") -> list[str]:
     return lines or [f"videos: no {'cases' if which == 'all' else 'failed cases'} to replay"]
 
 
-def write_live_video(run_dir: Path, record: EpisodeRecord, recorder: VideoRecorder) -> Path:
-    """The MP4 of an episode filmed while it was played, indexed in ``videos.jsonl`` like a replay's."""
-    import json
-
-    rel = Path("videos") / f"{record.case_id}.mp4"
-    recorder.write(Path(run_dir) / rel)
-    append_line(Path(run_dir) / VIDEOS, json.dumps({"case_id": record.case_id, "video": str(rel), "live": True,
-                                                    "frames": len(recorder.frames)}))
-    return Path(run_dir) / rel
-
-
-def live_video_lines(run_dir: Path) -> list[str]:
-    from bridgelang.runner.store import read_lines
-
-    path = Path(run_dir) / VIDEOS
-    live = [d for d in read_lines(path) if d.get("live")] if path.exists() else []
-    if not live:
-        return ["videos: none written (no episode matched --video)"]
-    return [f"video {d['case_id']}: filmed while played, {d['frames']} frames -> {Path(run_dir) / d['video']}" for d in live]
-
-
 def _index_line(case_id: str, rel: Path, done: Replayed) -> str:
-    import json
-
     return json.dumps({"case_id": case_id, "video": str(rel), "same_outcome": done.same_outcome,
                        "same_trajectory": done.same_trajectory, "replayed_hash": done.replayed.trajectory_hash})

@@ -1,24 +1,37 @@
-"""Play one episode under a protocol and return its record.
+"""The episode loop: the one place where a policy acts and the simulator steps.
 
-An exception inside the episode (policy, planner or simulator) ends that episode with status
-``error`` and its reason; a ``Refusal`` from the policy ends it as a failure with status
-``refused``. Neither ends the run.
+``play_steps`` is the loop every episode goes through: the bench's (``run_episode``), the
+demonstrations' and the recovery demonstrations' (``demos``). Per step: observe, ask the
+policy, optionally change what is executed (``before_step``: the demonstrations' noise and
+recording), step, check success, then ``after_step`` (a video recorder, a takeover rule); it
+stops at the first success, at the step limit, or when ``after_step`` says so.
+
+``run_episode`` is a bench episode under a protocol: the seeded reset and the settle, the
+instruction computed once on the settled first frame (``runner.instruct``), the loop, and an
+``Outcome``. An exception inside the episode (policy, planner or simulator) ends that episode
+with status ``error`` and its reason; a ``Refusal`` from the policy ends it as a failure with
+status ``refused``. Neither ends the run.
 """
 
 from __future__ import annotations
 
-import hashlib
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from typing import Callable
 
 import numpy as np
 
-from bridgelang.analysis.failure_modes import trajectory_features
+from bridgelang.core.case import Case
 from bridgelang.core.errors import Refusal
-from bridgelang.core.record import EpisodeRecord
+from bridgelang.core.record import TrajectoryFeatures
 from bridgelang.envs.protocol import SETTLE_ACTION, Protocol
+from bridgelang.runner.instruct import Instruction, InstructionFailed
+from bridgelang.runner.trajectory import trajectory_features, trajectory_hash
+
+BeforeStep = Callable[[object, np.ndarray], np.ndarray]  # (observation, policy's action) -> action executed
+AfterStep = Callable[[object, int, np.ndarray], object]  # (env, steps so far, action) -> truthy to stop
 
 
 @dataclass
@@ -35,80 +48,138 @@ class Timer:
         self.total += time.perf_counter() - self._t
 
 
-def run_episode(env, policy, record: EpisodeRecord, protocol: Protocol, instruct=None, on_step=None) -> EpisodeRecord:
-    """Play ``record``'s case with ``policy`` and fill in the outcome fields.
+@dataclass
+class Timers:
+    sim: Timer = field(default_factory=Timer)
+    policy: Timer = field(default_factory=Timer)
+    plan: Timer = field(default_factory=Timer)
 
-    ``instruct(env, record)``, when given, runs once on the settled first frame, before the
-    first action: it plans, fills the record's plan fields and sets ``record.instruction``.
-    ``on_step(env)``, when given, runs after the settle and after every step (a video recorder).
-    """
-    record.started_at = datetime.now(timezone.utc).isoformat(timespec="milliseconds")
-    record.scene_seed = record.case.scene_seed
-    start = time.perf_counter()
-    timers = {"sim": Timer(), "policy": Timer(), "plan": Timer()}
-    eef, actions = [], []  # kept for the failure-mode features and the trajectory hash
+
+@dataclass
+class Played:
+    """What ``play_steps`` saw: kept as it goes, so an episode cut by an exception keeps it."""
+
+    steps: int = 0
+    success: bool = False
+    stopped: bool = False  # ``after_step`` ended the loop
+    eef: list = field(default_factory=list)  # end-effector position before each action
+    actions: list = field(default_factory=list)  # each action the policy gave
+
+
+def play_steps(env, policy, instruction: str, max_steps: int, *, privileged: bool, played: Played | None = None,
+               timers: Timers | None = None, before_step: BeforeStep | None = None,
+               after_step: AfterStep | None = None) -> Played:
+    """Run ``policy`` on ``env`` for at most ``max_steps`` steps (see the module docstring)."""
+    played = played if played is not None else Played()
+    timers = timers or Timers()
+    for t in range(max_steps):
+        obs = env.observation(instruction, privileged=privileged)
+        played.eef.append(np.array(obs.eef_pos, dtype=np.float64))
+        with timers.policy:
+            action = np.asarray(policy.act(obs), dtype=np.float64)
+        played.actions.append(action)
+        executed = before_step(obs, action) if before_step is not None else action
+        with timers.sim:
+            env.step(executed)
+            done = env.success()
+        played.steps = t + 1
+        stop = after_step(env, t + 1, action) if after_step is not None else False
+        if done:
+            played.success = True
+            return played
+        if stop:
+            played.stopped = True
+            return played
+    return played
+
+
+@dataclass
+class Outcome:
+    """How a bench episode ended: the record's outcome fields."""
+
+    scene_seed: int
+    started_at: str
+    success: bool = False
+    steps: int = 0
+    first_success_step: int | None = None
+    status: str = "ok"
+    error: str | None = None
+    trajectory_hash: str | None = None
+    trajectory: TrajectoryFeatures | None = None
+    plan_s: float = 0.0
+    policy_s: float = 0.0
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+
+
+Instruct = Callable[[object, Case, str], Instruction]  # (env on the settled first frame, case, task) -> instruction
+
+
+def run_episode(env, policy, case: Case, task: str, max_steps: int, protocol: Protocol,
+                instruct: Instruct | None = None, on_step=None) -> tuple[Instruction, Outcome]:
+    """Play ``case`` with ``policy``: (the instruction it was given, how it ended).
+
+    ``instruct``, when given, runs once on the settled first frame, before the first action,
+    and says what the policy is told (the task alone without it). ``on_step(env)``, when given,
+    runs after the settle and after every step (a video recorder)."""
+    outcome = Outcome(scene_seed=case.scene_seed,
+                      started_at=datetime.now(timezone.utc).isoformat(timespec="milliseconds"))
+    instruction = Instruction(instruction=task)
+    start, timers, played = time.perf_counter(), Timers(), Played()
     try:
-        _play(env, policy, record, protocol, timers, instruct, eef, actions, on_step)
+        instruction = _settle_and_instruct(env, policy, case, task, protocol, timers, instruct, on_step)
+        with timers.policy:
+            policy.reset(instruction.instruction, outcome.scene_seed, suite=case.suite)
+        after = (lambda e, t, a: on_step(e)) if on_step is not None else None
+        play_steps(env, policy, instruction.instruction, max_steps, privileged=policy.info.privileged, played=played,
+                   timers=timers, after_step=after)
+    except InstructionFailed as exc:
+        instruction = exc.instruction
+        outcome.status, outcome.error = "error", _reason(exc.__cause__ or exc)
     except Refusal as exc:
-        record.status, record.error = "refused", str(exc)
+        outcome.status, outcome.error = "refused", str(exc)
     except Exception as exc:  # noqa: BLE001 - any failure is recorded, the run goes on
-        record.status = "error"
-        record.error = f"{type(exc).__name__}: {exc}\n{_short_traceback()}"
-    if eef:
-        record.trajectory = trajectory_features(eef, actions)
-    if record.status != "error":
-        record.trajectory_hash = trajectory_hash(actions, env.state_digest())
-    record.sim_s, record.policy_s, record.plan_s = (timers[k].total for k in ("sim", "policy", "plan"))
-    record.wall_s = time.perf_counter() - start
-    return record
+        outcome.status, outcome.error = "error", _reason(exc)
+    outcome.steps, outcome.success = played.steps, played.success
+    outcome.first_success_step = played.steps if played.success else None
+    if played.eef:
+        outcome.trajectory = trajectory_features(played.eef, played.actions)
+    if outcome.status != "error":
+        outcome.trajectory_hash = trajectory_hash(played.actions, env.state_digest())
+    outcome.sim_s, outcome.policy_s, outcome.plan_s = timers.sim.total, timers.policy.total, timers.plan.total
+    outcome.wall_s = time.perf_counter() - start
+    return instruction, outcome
 
 
-def _play(env, policy, record, protocol, timers, instruct, eef: list, actions: list, on_step) -> None:
-    sim, pol = timers["sim"], timers["policy"]
-    with sim:
-        reset_and_settle(env, record.init_state, record.scene_seed, protocol)
+def _settle_and_instruct(env, policy, case: Case, task: str, protocol: Protocol, timers: Timers, instruct,
+                         on_step) -> Instruction:
+    with timers.sim:
+        reset_and_settle(env, case.init_state, case.scene_seed, protocol)
+    instruction = Instruction(instruction=task)
     if instruct is not None:
-        with timers["plan"]:
-            instruct(env, record)
+        with timers.plan:
+            instruction = instruct(env, case, task)
     if on_step is not None:
         on_step(env)
     elif not policy.info.needs_cameras:
         env.set_cameras(False)  # the planner has had its first frame; rendering costs ~170 ms a step
-    privileged = policy.info.privileged
-    with pol:
-        policy.reset(record.instruction, record.scene_seed, suite=record.suite)
-    for t in range(record.max_steps):
-        obs = env.observation(record.instruction, privileged=privileged)
-        eef.append(np.array(obs.eef_pos, dtype=np.float64))
-        with pol:
-            action = np.asarray(policy.act(obs), dtype=np.float64)
-        actions.append(action)
-        with sim:
-            env.step(action)
-            done = env.success()
-        if on_step is not None:
-            on_step(env)
-        record.steps = t + 1
-        if done:
-            record.success, record.first_success_step = True, t + 1
-            return
+    return instruction
 
 
 def reset_and_settle(env, init_state: int, scene_seed: int, protocol: Protocol) -> None:
     """The protocol's start of an episode: the seeded reset to the init state, then let objects
     land (they start ~7 cm up) with the settle action."""
     env.reset(init_state, scene_seed)
+    settle(env, protocol)
+
+
+def settle(env, protocol: Protocol) -> None:
     for _ in range(protocol.settle_steps):
         env.step(SETTLE_ACTION)
 
 
-def trajectory_hash(actions: list, final_state_digest: bytes) -> str:
-    """Identifies what happened: every action sent and the simulator state it ended in."""
-    h = hashlib.sha256()
-    for a in actions:
-        h.update(np.asarray(a, dtype=np.float64).tobytes())
-    h.update(final_state_digest)
-    return h.hexdigest()[:20]
+def _reason(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}\n{_short_traceback()}"
 
 
 def _short_traceback(limit: int = 4) -> str:

@@ -7,25 +7,28 @@ does not change what a case plays: every reset is seeded from the case.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 from bridgelang.core.case import Case
-from bridgelang.core.config import BenchConfig, RunConfig
 from bridgelang.core.record import EpisodeRecord, versions
-from bridgelang.envs.protocol import get_protocol
+from bridgelang.core.store import RECORDS, append_record
+from bridgelang.envs.libero_env import CAMERAS, LiberoEnv
+from bridgelang.envs.protocol import DEFAULT_SIM, get_protocol
 from bridgelang.envs.suites import get_task
 from bridgelang.planners import PLANNERS
 from bridgelang.planners.cache import PlanCache
 from bridgelang.policies import POLICIES
-from bridgelang.runner.instruct import Instructor
-from bridgelang.runner.rollout import run_episode
-from bridgelang.runner.store import RECORDS, append_record
+from bridgelang.runner.config import BenchConfig, RunConfig
+from bridgelang.runner.instruct import Instruction, Instructor
+from bridgelang.runner.rollout import Outcome, run_episode
+from bridgelang.runner.video import VideoRecorder, write_live_video
 
 
 class EnvPool:
     """Holds at most one env: the current task's."""
 
-    def __init__(self, cameras: bool, camera_size: int, env_seed: int, camera_names=None, sim: str = "fast"):
+    def __init__(self, cameras: bool, camera_size: int, env_seed: int, camera_names=None, sim: str = DEFAULT_SIM):
         self.cameras, self.camera_size, self.env_seed, self.sim = cameras, camera_size, env_seed, sim
         self.camera_names = camera_names
         self._key, self._env = None, None
@@ -34,8 +37,6 @@ class EnvPool:
     def get(self, task):
         if self._key != task.key:
             self.close()
-            from bridgelang.envs.libero_env import CAMERAS, LiberoEnv
-
             self._env = LiberoEnv(task, cameras=self.cameras, camera_size=self.camera_size, env_seed=self.env_seed,
                                   camera_names=self.camera_names or CAMERAS, sim=self.sim)
             self._key = task.key
@@ -64,12 +65,13 @@ def build_planner(run: RunConfig, plan_cache: Path | None):
 class BenchSession:
     def __init__(self, config: BenchConfig | RunConfig, run_id: str, reports_dir: Path, plan_cache: Path | None = None,
                  *, planner=None, cameras: bool | None = None, camera_names=None, video: str = "none"):
-        self.run_config = config.run if isinstance(config, BenchConfig) else config
+        run_config = config.run if isinstance(config, BenchConfig) else config
         self.run_id = run_id
         self.records_path = Path(reports_dir) / run_id / RECORDS
-        self.protocol = get_protocol(self.run_config.protocol)
-        self.policy = build_policy(self.run_config)
+        self.protocol = get_protocol(run_config.protocol)
+        self.policy = build_policy(run_config)
         self.policy.health()  # a client learns here what its server hosts (records name a stand-in as one)
+        self.run_config = run_config.with_served(getattr(self.policy, "served", {}))
         self.planner = planner if planner is not None else build_planner(self.run_config, plan_cache)
         if cameras is None:
             cameras = self.policy.info.needs_cameras or self.planner.info.needs_image
@@ -84,16 +86,15 @@ class BenchSession:
         """Play one case and return its record, without storing it."""
         task = get_task(case.suite, case.task_id)
         env = self.envs.get(task)
-        record = self.new_record(case, task)
-        run_episode(env, self.policy, record, self.protocol, Instructor(self.planner, case.mode), on_step=on_step)
-        if record.is_error:
+        max_steps = self.protocol.max_steps_for(case.suite)
+        instruction, outcome = run_episode(env, self.policy, case, task.language, max_steps, self.protocol,
+                                           Instructor(self.planner, case.mode), on_step=on_step)
+        if outcome.status == "error":
             self.envs.discard()
-        return record
+        return self.record(case, task.language, max_steps, instruction, outcome)
 
     def run(self, case: Case) -> EpisodeRecord:
         """Play one case and append its record to the run's store (and its video, when filmed live)."""
-        from bridgelang.runner.replay import VideoRecorder, write_live_video
-
         recorder = VideoRecorder() if self.live_video != "none" else None
         record = self.play(case, on_step=recorder)
         append_record(self.records_path, record)
@@ -101,18 +102,23 @@ class BenchSession:
             write_live_video(self.records_path.parent, record, recorder)
         return record
 
-    def new_record(self, case: Case, task) -> EpisodeRecord:
+    def record(self, case: Case, task: str, max_steps: int, instruction: Instruction, outcome: Outcome) -> EpisodeRecord:
+        """The episode's record, assembled once: the case, who played it, what it was told, how it ended."""
         info, pinfo = self.policy.info, self.planner.info
         return EpisodeRecord(
             suite=case.suite, task_id=case.task_id, init_state=case.init_state, seed=case.seed, mode=case.mode,
-            run_id=self.run_id, config_hash=self.config_hash, task=task.language,
-            instruction=task.language,  # the Instructor fuses the plan in on the first frame
+            run_id=self.run_id, config_hash=self.config_hash, task=task,
             policy=info.name, policy_kind=info.kind, planner=pinfo.name, planner_kind=pinfo.kind,
-            protocol=self.protocol.name, sim=self.run_config.sim, max_steps=self.protocol.max_steps_for(case.suite), versions=versions(),
-        )
+            protocol=self.protocol.name, sim=self.run_config.sim, max_steps=max_steps, versions=versions(),
+            **fields_of(instruction), **fields_of(outcome))
 
     def close(self) -> None:
         self.envs.close()
         self.policy.close()
         if isinstance(self.planner, PlanCache):
             self.planner.close()
+
+
+def fields_of(part) -> dict:
+    """A dataclass's fields as keyword arguments, nested dataclasses kept as they are."""
+    return {f.name: getattr(part, f.name) for f in dataclasses.fields(part)}

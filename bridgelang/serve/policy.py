@@ -6,7 +6,8 @@ openpi's websocket protocol (``serve/websocket.py``), with batching across clien
 model's action the same way, or the JSON string ``"error"`` when the model raised (the
 traceback goes to the server's log), as ``deploy.py`` does. Like ``deploy.py`` it does no image
 preprocessing: the client sends the image the model takes. ``GET /health`` answers the policy's
-name and kind and the batch sizes served so far.
+name and kind, what identifies its model (``model``: the client's config hash names it), and
+the batch sizes served so far.
 
 A servable policy has ``act_batch(list of payloads) -> list of actions`` (and, for
 websocket, ``infer_batch(list of observations) -> list of dicts``): ``standin-image`` and
@@ -22,18 +23,10 @@ import logging
 import traceback
 
 from bridgelang.serve.batching import Batcher
+from bridgelang.serve.hosted import hosted, servable
+from bridgelang.serve.websocket import serve_websocket
 
 log = logging.getLogger("bridgelang.serve_policy")
-
-
-def servable(policy, protocol: str):
-    method = "act_batch" if protocol == "http" else "infer_batch"
-    fn = getattr(policy, method, None)
-    if fn is None:
-        raise ValueError(f"policy {policy.info.name!r} cannot be served over {protocol}: it has no {method} "
-                         "(it acts on the simulator's observations, not on requests); servable: standin-image, "
-                         "openvla-local (http only)")
-    return fn
 
 
 def decode_request(body: bytes) -> tuple[dict, bool]:
@@ -73,12 +66,13 @@ def make_app(policy, max_batch: int = 8, max_wait_ms: float = 2.0):
         batcher.close()
 
     app = FastAPI(title=f"bridgelang policy {policy.info.name}", lifespan=lifespan)
+    about = hosted(policy)
     app.state.batcher = batcher
 
     @app.get("/health")
     def health():
-        return {"status": "ok", "policy": policy.info.name, "kind": policy.info.kind, "max_batch": batcher.max_batch,
-                "max_wait_ms": batcher.max_wait_s * 1000, "batch_sizes": dict(batcher.sizes)}
+        return {"status": "ok", **about, "max_batch": batcher.max_batch, "max_wait_ms": batcher.max_wait_s * 1000,
+                "batch_sizes": dict(batcher.sizes)}
 
     @app.post("/act")
     async def act(request: Request):
@@ -97,8 +91,6 @@ def make_app(policy, max_batch: int = 8, max_wait_ms: float = 2.0):
 def serve(policy, host: str, port: int, protocol: str = "http", max_batch: int = 8, max_wait_ms: float = 2.0) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     if protocol == "websocket":
-        from bridgelang.serve.websocket import serve_websocket
-
         serve_websocket(policy, host, port, max_batch, max_wait_ms)
         return
     import uvicorn

@@ -17,7 +17,7 @@ import time
 import traceback
 
 from bridgelang.serve.batching import Batcher
-from bridgelang.serve.policy import servable
+from bridgelang.serve.hosted import hosted, servable
 
 log = logging.getLogger("bridgelang.serve_policy")
 
@@ -32,7 +32,7 @@ async def run_websocket(policy, host: str, port: int, max_batch: int = 8, max_wa
     from openpi_client import msgpack_numpy
 
     batcher = Batcher(servable(policy, "websocket"), max_batch, max_wait_ms)
-    metadata = {"policy": policy.info.name, "kind": policy.info.kind, "max_batch": max_batch}
+    metadata = {**hosted(policy), "max_batch": max_batch}
 
     def health(connection, request):
         if request.path == "/healthz":

@@ -21,6 +21,7 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
 
+from bridgelang.text.embeddings import minilm_embedder
 from bridgelang.text.plan import Plan, plain_words, subgoal_verb
 
 SEPARATOR = "; "
@@ -146,8 +147,6 @@ class EmbeddingDedup:
         if len(clauses) < 2:
             return clauses
         if self._embed is None:
-            from bridgelang.text.embeddings import minilm_embedder
-
             self._embed = minilm_embedder()
         vectors = self._embed(clauses)
         forms = [normal_form(c) for c in clauses]

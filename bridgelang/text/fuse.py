@@ -14,13 +14,12 @@ Controls are seeded from (task, init state, seed), so every run of a case gets t
 
 from __future__ import annotations
 
-import hashlib
 import random
 import string
 
-from bridgelang.core.case import MODES
+from bridgelang.core.case import DEFAULT_SEED, MODES
+from bridgelang.core.seeds import derive_seed
 from bridgelang.registry import check_name
-from bridgelang.text.clean import CleanConfig, clean_plan
 from bridgelang.text.plan import Plan, render
 
 PLAN_MODES = MODES[1:]
@@ -44,8 +43,7 @@ def template(task: str, text: str) -> str:
 
 
 def control_rng(task: str, init_state: int, seed: int, mode: str) -> random.Random:
-    key = f"{task}|{init_state}|{seed}|{mode}".encode()
-    return random.Random(int.from_bytes(hashlib.sha256(key).digest()[:8], "big"))
+    return random.Random(derive_seed(task, init_state, seed, mode, nbytes=8, sep="|"))
 
 
 def random_string(length: int, rng: random.Random) -> str:
@@ -72,14 +70,16 @@ def common_action_string(length: int, rng: random.Random, avoid: str = "") -> st
     return out
 
 
-def fuse(task: str, mode: str, plan: Plan | None = None, *, init_state: int = 0, seed: int = 7,
-         clean: CleanConfig = CleanConfig()) -> str:
+def fuse(task: str, mode: str, plan: Plan | None = None, cleaned: str | None = None, *, init_state: int = 0,
+         seed: int = DEFAULT_SEED) -> str:
+    """The instruction for ``mode``. ``cleaned`` is the plan's cleaned subgoals
+    (``text.clean.clean_plan``), cleaned once by the caller, which records it: the ``cleaned``
+    mode appends it, ``random`` and ``common_action`` match its length."""
     check_name("fusion mode", mode, list(MODES))
     if mode == "none":
         return task
-    if plan is None:
-        raise ValueError(f"fusion mode {mode!r} needs a plan; only 'none' works without one")
-    cleaned = clean_plan(plan, clean)
+    if plan is None or cleaned is None:
+        raise ValueError(f"fusion mode {mode!r} needs a plan and its cleaned subgoals; only 'none' works without one")
     if mode == "cleaned":
         return template(task, cleaned)
     if mode == "raw":

@@ -140,16 +140,16 @@ def compile_clause(clause: str) -> list[Skill]:
     if head in PLACE_VERBS:
         return [_as_push(s) if head == "move" else s for part in _gapped(rest) for s in _put(part)]
     if head in ("open", "close"):
-        return [Skill(head, obj=_noun(rest) or "it")]
+        return [Skill(head, obj=noun_phrase(rest) or "it")]
     if head in ("turn", "switch"):
         m = re.match(r"(on|off)\s+(.*)$", rest) or re.match(r"(.*?)\s+(on|off)$", rest)
         if not m:
             raise LanguageError(f"cannot tell on or off in {clause!r}")
         state, obj = (m.group(1), m.group(2)) if m.group(1) in ("on", "off") else (m.group(2), m.group(1))
-        return [Skill(f"turn_{state}", obj=_noun(obj))]
+        return [Skill(f"turn_{state}", obj=noun_phrase(obj))]
     if head in ("push", "slide"):
         obj, rel, target = _split_relation(rest, clause)
-        return [Skill("push", obj=_noun(obj), relation=rel, target=_noun(target))]
+        return [Skill("push", obj=noun_phrase(obj), relation=rel, target=noun_phrase(target))]
     raise LanguageError(f"no known verb in clause {clause!r}; expected one of {', '.join(VERBS)}")
 
 
@@ -184,9 +184,9 @@ def _as_push(skill: Skill) -> Skill:
 def _put(rest: str) -> list[Skill]:
     both = re.match(r"both\s+(.*)$", rest)
     obj, rel, target = _split_relation(both.group(1) if both else rest, rest)
-    target = _noun(target)
+    target = noun_phrase(target)
     if both:
-        items = [_noun(x) for x in re.split(r"\s+and\s+", obj)]
+        items = [noun_phrase(x) for x in re.split(r"\s+and\s+", obj)]
         if len(items) == 1:  # "both moka pots": every instance of that kind
             return [Skill("place", obj=f"each {items[0]}", relation=rel, target=target)]
         return [Skill("place", obj=i, relation=rel, target=target) for i in items]
@@ -221,9 +221,9 @@ def split_qualifier(phrase: str) -> tuple[str, tuple[str, str] | None]:
         if m and m.start() > 0:
             noun = f" {phrase} "[: m.start()]
             relation = SAME_QUALIFIER.get(q, q.replace(" the", ""))
-            return _noun(noun), (relation, _noun(f" {phrase} "[m.end():]))
-    return _noun(phrase), None
+            return noun_phrase(noun), (relation, noun_phrase(f" {phrase} "[m.end():]))
+    return noun_phrase(phrase), None
 
 
-def _noun(phrase: str) -> str:
+def noun_phrase(phrase: str) -> str:
     return re.sub(r"\s+", " ", _ARTICLES.sub(" ", phrase or "")).strip()

@@ -153,6 +153,15 @@ def parse_strict(text: str) -> Plan:
     return Plan(objects, relations, subgoals)
 
 
+def parses_strictly(raw: str | None) -> bool:
+    """The paper's format consistency: the strict parser accepts the output as written."""
+    try:
+        parse_strict((raw or "").strip())
+    except PlanError:
+        return False
+    return True
+
+
 def _strict_items(m, section, pattern, kind):
     for item in m.group(section).split():
         hit = pattern.match(item)

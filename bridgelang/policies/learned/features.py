@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bridgelang.text.embeddings import minilm_embedder
+
 KINDS = ("object", "fixture", "joint")
 TOKEN_DIM = 3 + 3 + 6 + 3 + 1 + len(KINDS)  # pos, pos - eef, rotation[:, :2], size, joint q, kind
 STATE_DIM = 3 + 6 + 2  # eef pos, eef rotation[:, :2], finger joints
@@ -87,8 +89,6 @@ class TextEncoder:
     DIM = 384
 
     def __init__(self):
-        from bridgelang.text.embeddings import minilm_embedder
-
         self._embed, self._cache = minilm_embedder(), {}
 
     def __call__(self, texts: list[str]) -> np.ndarray:

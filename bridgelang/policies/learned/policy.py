@@ -17,34 +17,51 @@ The gripper is the sign of its prediction. Deterministic: no sampling, the seed 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from bridgelang.options import coerce, option
 from bridgelang.policies import PolicyInfo
+from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED, load_checkpoint
+from bridgelang.policies.learned.dataset import MAX_TOKENS
+from bridgelang.policies.learned.features import (
+    Layout,
+    TextEncoder,
+    state_features,
+    token_features,
+)
 
 KIND = "learned (privileged state, not vision)"
+
+
+@dataclass(frozen=True)
+class LearnedStateOptions:
+    checkpoint: str = option("", help="a checkpoint folder, or a shipped name (recovery); default the shipped one")
+    threads: int = option(1, help="torch threads")
+    # temporal ensembling (ACT): the step's action averaged over the chunks that predicted it,
+    # weight exp(-ensemble * age); 0 plays each new chunk's first action alone
+    ensemble: float = option(0.0, help="temporal ensembling rate (0: off)")
+    # how many actions of a chunk are played before the next prediction (1: closed loop)
+    replan: int = option(6, help="actions of a chunk played before predicting again")
+
+    def __post_init__(self):
+        if self.ensemble < 0:
+            raise ValueError(f"ensemble must be >= 0, got {self.ensemble}")
+        if self.replan < 1:
+            raise ValueError(f"replan must be >= 1, got {self.replan}")
 
 
 class LearnedStatePolicy:
     info = PolicyInfo("learned-state", KIND, needs_cameras=False, privileged=True, deterministic=True,
                       description="object-centric transformer trained on scripted demonstrations; frozen MiniLM text encoder")
+    Options = LearnedStateOptions
 
-    def __init__(self, checkpoint: str = "", threads: int | str = 1, ensemble: float | str = 0.0,
-                 replan: int | str = 6):
-        from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED
-
-        self.path = NAMED.get(checkpoint) or (Path(checkpoint) if checkpoint else DEFAULT)
-        self.threads = int(threads)
-        # temporal ensembling (ACT): the step's action averaged over the chunks that predicted it,
-        # weight exp(-ensemble * age); 0 plays each new chunk's first action alone
-        self.ensemble = float(ensemble)
-        if self.ensemble < 0:
-            raise ValueError(f"ensemble must be >= 0, got {ensemble}")
-        # how many actions of a chunk are played before the next prediction (1: closed loop)
-        self.replan = int(replan)
-        if self.replan < 1:
-            raise ValueError(f"replan must be >= 1, got {replan}")
+    def __init__(self, **options):
+        self.options = o = coerce(LearnedStateOptions, options, "policy 'learned-state'")
+        self.path = NAMED.get(o.checkpoint) or (Path(o.checkpoint) if o.checkpoint else DEFAULT)
+        self.threads, self.ensemble, self.replan = o.threads, o.ensemble, o.replan
         self._past: list = []
         self._queue: list = []
         self._net = self._meta = None
@@ -59,9 +76,6 @@ class LearnedStatePolicy:
         if self._net is not None:
             return
         import torch
-
-        from bridgelang.policies.learned.checkpoint import load_checkpoint
-        from bridgelang.policies.learned.features import TextEncoder
 
         torch.set_num_threads(self.threads)
         self._net, self._meta = load_checkpoint(self.path)
@@ -95,9 +109,6 @@ class LearnedStatePolicy:
 
     def _predict(self, obs) -> np.ndarray:
         import torch
-
-        from bridgelang.demos.dataset import MAX_TOKENS
-        from bridgelang.policies.learned.features import Layout, state_features, token_features
 
         scene = obs.scene
         if scene is None:

@@ -19,12 +19,14 @@ import collections
 import time
 import urllib.error
 import urllib.request
+from dataclasses import dataclass
 
 import numpy as np
 
 from bridgelang.core.errors import BackendUnavailable
 from bridgelang.core.transport import TransportError, describe
-from bridgelang.policies import PolicyInfo, served_info
+from bridgelang.options import coerce, option
+from bridgelang.policies import PolicyInfo, served_info, served_model
 from bridgelang.policies.actions import BadAction, check_chunk
 
 CAMERAS = ("agentview", "robot0_eye_in_hand")
@@ -43,24 +45,43 @@ def openpi_observation(obs, resize: int = 224) -> dict:
             "prompt": str(obs.instruction)}
 
 
+@dataclass(frozen=True)
+class OpenPIOptions:
+    host: str = option("127.0.0.1", transport=True, help="the server's host, or a ws:// URI")
+    port: int = option(8000, transport=True)
+    model: str = option("", help="what the server hosts, where its metadata does not say: the config hash then "
+                                 "names it instead of host and port")
+    replan_steps: int = option(5, help="actions of a chunk played before asking again (openpi's LIBERO default 5)")
+    resize: int = option(224, help="both frames are resized with padding to this square")
+    timeout_s: float = option(30.0, transport=True)
+    retries: int = option(2, transport=True)
+    backoff_s: float = option(0.5, transport=True)
+    api_key: str = option("", transport=True)
+    ADDRESS = ("host", "port")  # names the model in the config hash when neither the server nor `model` does
+
+    def __post_init__(self):
+        if self.replan_steps < 1 or self.timeout_s <= 0 or self.retries < 0:
+            raise ValueError(f"need replan_steps >= 1, timeout_s > 0, retries >= 0; got {self.replan_steps}, "
+                             f"{self.timeout_s}, {self.retries}")
+
+
 class OpenPIClient:
     info = PolicyInfo("openpi", "vla", needs_cameras=True, privileged=False, deterministic=True,
                       description="an openpi policy server (pi0 / pi0-FAST / pi0.5) over websocket")
 
-    def __init__(self, host: str = "127.0.0.1", port: int | str = 8000, replan_steps: int | str = 5,
-                 resize: int | str = 224, timeout_s: float | str = 30.0, retries: int | str = 2,
-                 backoff_s: float | str = 0.5, api_key: str = ""):
-        self.host, self.port = host, int(port)
-        self.replan_steps, self.resize = int(replan_steps), int(resize)
-        self.timeout_s, self.retries, self.backoff_s = float(timeout_s), int(retries), float(backoff_s)
-        if self.replan_steps < 1 or self.timeout_s <= 0 or self.retries < 0:
-            raise ValueError(f"need replan_steps >= 1, timeout_s > 0, retries >= 0; got {replan_steps}, "
-                             f"{timeout_s}, {retries}")
-        self.api_key = api_key or None
-        self.uri = host if host.startswith("ws") else f"ws://{host}:{self.port}"
+    Options = OpenPIOptions
+
+    def __init__(self, **options):
+        self.options = o = coerce(OpenPIOptions, options, "policy 'openpi'")
+        self.host, self.port = o.host, o.port
+        self.replan_steps, self.resize = o.replan_steps, o.resize
+        self.timeout_s, self.retries, self.backoff_s = o.timeout_s, o.retries, o.backoff_s
+        self.api_key = o.api_key or None
+        self.uri = o.host if o.host.startswith("ws") else f"ws://{o.host}:{o.port}"
         self._client = None
         self._plan: collections.deque = collections.deque()
         self.metadata: dict = {}
+        self.served: dict = {}
 
     @property
     def source(self) -> str:
@@ -83,6 +104,7 @@ class OpenPIClient:
         except Exception as exc:  # noqa: BLE001
             raise BackendUnavailable(f"{self.source}: the websocket handshake failed: {exc}") from None
         self.info = served_info(type(self).info, self.metadata)
+        self.served = served_model(self.metadata)
 
     def _connect(self):
         from bridgelang.policies.openpi.websocket import TimedWebsocketClientPolicy

@@ -23,23 +23,18 @@ likewise), so the instruction goes as the bench gives it.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 
 import numpy as np
 
 from bridgelang.core.transport import HttpTransport, check_reachable
 from bridgelang.envs.protocol import base_suite
-from bridgelang.policies import PolicyInfo, served_info
+from bridgelang.options import coerce, option
+from bridgelang.policies import PolicyInfo, served_info, served_model
 from bridgelang.policies.actions import BadAction, check_action, openvla_gripper_to_env
-from bridgelang.policies.openvla.preprocess import openvla_image
+from bridgelang.policies.openvla.preprocess import DECODERS, openvla_image
 
 CAMERA = "agentview"
-
-
-def _flag(value) -> bool:
-    text = str(value).lower()
-    if text not in ("1", "0", "true", "false", "yes", "no"):
-        raise ValueError(f"expected true or false, got {value!r}")
-    return text in ("1", "true", "yes")
 
 
 def encode_payload(image: np.ndarray, instruction: str, unnorm_key: str | None, *, encoded: bool) -> bytes:
@@ -64,25 +59,47 @@ def decode_answer(raw: bytes):
     return value
 
 
+@dataclass(frozen=True)
+class OpenVLAOptions:
+    url: str = option("http://127.0.0.1:8000", transport=True, help="the server's address")
+    model: str = option("", help="what the server hosts, where it does not say (OpenVLA's deploy.py does not): "
+                                 "the config hash then names it instead of the url")
+    unnorm_key: str = option("", help="pin the un-normalisation key (default: the suite's, then {suite}_no_noops)")
+    center_crop: bool = option(True, help="centre crop of area 0.9, for image_aug checkpoints")
+    encoded: bool = option(False, transport=True, help="send deploy.py's {'encoded': ...} form")
+    timeout_s: float = option(30.0, transport=True)
+    retries: int = option(2, transport=True)
+    backoff_s: float = option(0.5, transport=True)
+    decoder: str = option("auto", help="the JPEG decoder of the round trip (auto, simplejpeg, pil)")
+    ADDRESS = ("url",)  # names the model in the config hash when neither the server nor `model` does
+
+    def __post_init__(self):
+        if self.decoder not in DECODERS:
+            raise ValueError(f"decoder must be one of {', '.join(DECODERS)}, got {self.decoder!r}")
+
+
 class OpenVLAClient:
     info = PolicyInfo("openvla", "vla", needs_cameras=True, privileged=False, deterministic=True,
                       description="OpenVLA over its REST /act server, with OpenVLA's LIBERO preprocessing")
 
-    def __init__(self, url: str = "http://127.0.0.1:8000", unnorm_key: str = "", center_crop: bool | str = True,
-                 encoded: bool | str = False, timeout_s: float | str = 30.0, retries: int | str = 2,
-                 backoff_s: float | str = 0.5, decoder: str = "auto"):
-        self.transport = HttpTransport(url, timeout_s=timeout_s, retries=retries, backoff_s=backoff_s)
+    Options = OpenVLAOptions
+
+    def __init__(self, **options):
+        self.options = o = coerce(OpenVLAOptions, options, "policy 'openvla'")
+        self.transport = HttpTransport(o.url, timeout_s=o.timeout_s, retries=o.retries, backoff_s=o.backoff_s)
         self.url = self.transport.base_url
-        self.center_crop, self.encoded, self.decoder = _flag(center_crop), _flag(encoded), decoder
-        self.pinned_key = unnorm_key or None
+        self.center_crop, self.encoded, self.decoder = o.center_crop, o.encoded, o.decoder
+        self.pinned_key = o.unnorm_key or None
         self._keys: dict[str, str] = {}  # suite -> the key the server accepted
         self._instruction, self._suite = "", ""
+        self.served: dict = {}
 
     def health(self) -> None:
         served = check_reachable(self.url, "/health", timeout_s=min(self.transport.timeout_s, 10.0),
                                  hint="; start OpenVLA's vla-scripts/deploy.py or `bridgelang serve-policy NAME` there, "
                                       "or pass --policy-option url=http://HOST:PORT")
         self.info = served_info(type(self).info, served)
+        self.served = served_model(served)
 
     def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
         self._instruction, self._suite = instruction, base_suite(suite) if suite else ""

@@ -20,16 +20,19 @@ in-process by the bench (``act``: this process preprocesses like the ``openvla``
 
 from __future__ import annotations
 
+import hashlib
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from bridgelang.core.errors import BackendUnavailable
 from bridgelang.envs.protocol import base_suite
+from bridgelang.options import coerce, option
 from bridgelang.policies import PolicyInfo
 from bridgelang.policies.actions import check_action, openvla_gripper_to_env
-from bridgelang.policies.openvla.client import CAMERA, _flag
+from bridgelang.policies.openvla.client import CAMERA
 from bridgelang.policies.openvla.preprocess import openvla_image
 
 PROMPT = "In: What action should the robot take to {instruction}?\nOut:"
@@ -77,25 +80,60 @@ def model_class(path: Path):
     return get_class_from_dynamic_module(ref, str(path))
 
 
+@dataclass(frozen=True)
+class OpenVLALocalOptions:
+    path: str = option(help="the checkpoint folder (config.json, the weights, its model code)")
+    trust_remote_code: bool = option(False, help="let the checkpoint's own model code run (it needs it)")
+    device: str = option("auto", help="auto (cuda:0 if there is one), cpu, cuda:N")
+    dtype: str = option("bfloat16", help="torch dtype of the weights")
+    unnorm_key: str = option("", help="pin the un-normalisation key (default: picked by suite)")
+    center_crop: bool = option(True, help="centre crop of area 0.9, for image_aug checkpoints")
+    attn_implementation: str = option("", help="transformers' attn_implementation (e.g. flash_attention_2)")
+    self_check: bool = option(True, help="refuse a model that gives one action for two different images")
+
+    def __post_init__(self):
+        if not self.path:
+            raise ValueError("needs the checkpoint folder: --policy-option path=CKPT")
+
+
+WEIGHT_SUFFIXES = (".safetensors", ".bin", ".pt", ".pth")
+
+
+def weights_sha256(path: Path) -> str:
+    """sha256 over a checkpoint's weight files (name and content, in name order), streamed."""
+    h = hashlib.sha256()
+    for f in sorted(p for p in Path(path).iterdir() if p.suffix in WEIGHT_SUFFIXES and p.is_file()):
+        h.update(f.name.encode() + b"\0")
+        with open(f, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 22), b""):
+                h.update(block)
+    return h.hexdigest()[:16]
+
+
 class OpenVLALocal:
     info = PolicyInfo("openvla-local", "vla", needs_cameras=True, privileged=False, deterministic=True,
                       description="an OpenVLA checkpoint in this process (transformers remote code)")
 
-    def __init__(self, path: str = "", trust_remote_code: bool | str = False, device: str = "auto",
-                 dtype: str = "bfloat16", unnorm_key: str = "", center_crop: bool | str = True,
-                 attn_implementation: str = "", self_check: bool | str = True):
-        if not path:
-            raise ValueError("openvla-local needs the checkpoint folder: --policy-option path=CKPT")
-        self.path, self.trust = Path(path), _flag(trust_remote_code)
-        self.center_crop, self.pinned_key = _flag(center_crop), unnorm_key or None
-        self.device_name, self.dtype_name, self.attn = device, dtype, attn_implementation
-        self.self_check = _flag(self_check)
+    Options = OpenVLALocalOptions
+
+    def __init__(self, **options):
+        self.options = o = coerce(OpenVLALocalOptions, options, "policy 'openvla-local'")
+        self.path, self.trust = Path(o.path), o.trust_remote_code
+        self.center_crop, self.pinned_key = o.center_crop, o.unnorm_key or None
+        self.device_name, self.dtype_name, self.attn = o.device, o.dtype, o.attn_implementation
+        self.self_check = o.self_check
         self._model = self._processor = None
         self._instruction, self._key = "", None
 
     # -- loading ------------------------------------------------------------------------------
     def health(self) -> None:
         self.load()
+
+    def checkpoint_identity(self) -> dict[str, str]:
+        """For ``serve-policy``'s answer of what it hosts: the checkpoint's folder name and the
+        sha256 of its weight files' contents (the same model on another machine, or served from
+        another path, is the same configuration)."""
+        return {"path": self.path.name, "weights_sha256": weights_sha256(self.path)}
 
     def load(self) -> None:
         if self._model is not None:

@@ -47,6 +47,9 @@ def check_image(image) -> np.ndarray:
     return np.ascontiguousarray(img)
 
 
+DECODERS = ("auto", "simplejpeg", "pil")
+
+
 def jpeg_roundtrip(img: np.ndarray, quality: int = JPEG_QUALITY, *, decoder: str = "auto") -> np.ndarray:
     """Encode and decode as TensorFlow does. PIL's encoder (libjpeg-turbo, accurate DCT, quality
     95, 4:2:0) writes TensorFlow's bytes; TensorFlow decodes with the fast integer IDCT and fancy

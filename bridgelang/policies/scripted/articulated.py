@@ -14,6 +14,7 @@ import logging
 
 import numpy as np
 
+from bridgelang.grounding.places import open_direction
 from bridgelang.policies.scripted import motion as m
 from bridgelang.policies.scripted.grasps import yaw_closing_along
 
@@ -38,13 +39,6 @@ def drawer_joint(scene, fixture: str, level: str) -> str:
     return joint
 
 
-def open_direction(scene, joint: str) -> np.ndarray:
-    """The horizontal world direction a drawer slides out (its q decreases as it opens)."""
-    d = -np.asarray(scene.joint_axis(joint), dtype=float)
-    d[2] = 0.0
-    return d / max(np.linalg.norm(d), 1e-9)
-
-
 def handle_box(scene, joint: str):
     out = open_direction(scene, joint)
     return max(scene.joint_part_boxes(joint), key=lambda b: float(b.center @ out))
@@ -54,15 +48,6 @@ def facing(out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(hand horizontal pointing against ``out``, the pointing-down pose a pitch away)."""
     turn = m.rot_z(yaw_closing_along(out))  # +y -> out
     return turn @ FACING_MINUS_Y, turn @ BACK_DOWN
-
-
-def front_inner(scene, joint: str) -> float:
-    """How far along the open direction the front panel's inner face is."""
-    out = open_direction(scene, joint)
-    side = np.array([-out[1], out[0], 0.0])
-    panels = [b for b in scene.joint_part_boxes(joint) if abs(float(b.size @ side)) > 0.1]
-    front = max(panels, key=lambda b: float(b.center @ out))
-    return min(float(c @ out) for c in (front.lo, front.hi))
 
 
 def turn_to_face(scene, out: np.ndarray, pos):

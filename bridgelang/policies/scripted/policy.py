@@ -9,22 +9,38 @@ is accepted and unused).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from bridgelang.core.errors import Refusal
+from bridgelang.grounding.phrases import GroundingError, candidates, ground_object, split_conjunction
+from bridgelang.grounding.places import open_direction, resolve_place
+from bridgelang.options import coerce, option
 from bridgelang.policies import PolicyInfo
 from bridgelang.policies.scripted import articulated as art
 from bridgelang.policies.scripted import clearing, enclosed, push
 from bridgelang.policies.scripted import motion as m
 from bridgelang.policies.scripted import skills as sk
-from bridgelang.policies.scripted.grounding import GroundingError, candidates, ground_object, split_conjunction
-from bridgelang.policies.scripted.targets import resolve_place
 from bridgelang.text.grammar import LanguageError, Skill, compile_instruction, split_instruction
 
 IDLE = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
 
 
 SKILL_VERBS = ("pick", "place", "open", "close", "turn_on", "turn_off", "push")  # Skill.verb values
+
+
+@dataclass(frozen=True)
+class ScriptedOptions:
+    # exists to plant a known regression (the gate's tests), never for a reported result
+    disabled_skills: tuple[str, ...] = option((), help="skills to refuse, e.g. push,place (plants a regression)")
+    # only for an expert taking over mid-episode (recovery demonstrations); reported results never set it
+    resume: bool = option(False, help="skip placing an object that already sits where its step puts it")
+
+    def __post_init__(self):
+        unknown = sorted(set(self.disabled_skills) - set(SKILL_VERBS))
+        if unknown:
+            raise ValueError(f"disabled_skills: unknown skill {', '.join(unknown)}; expected some of {', '.join(SKILL_VERBS)}")
 
 
 class ScriptedPolicy:
@@ -36,19 +52,12 @@ class ScriptedPolicy:
         deterministic=True,
         description="privileged-state scripted skill executor (reference policy, not a VLA)",
     )
+    Options = ScriptedOptions
 
-    def __init__(self, disabled_skills: tuple[str, ...] | str = (), resume: bool | str = False):
-        # a string comes from `--policy-option disabled_skills=push,twist`; the option exists to
-        # plant a known regression (the gate's tests), never for a reported result
-        if isinstance(disabled_skills, str):
-            disabled_skills = [s.strip() for s in disabled_skills.split(",") if s.strip()]
-        unknown = sorted(set(disabled_skills) - set(SKILL_VERBS))
-        if unknown:
-            raise ValueError(f"disabled_skills: unknown skill {', '.join(unknown)}; expected some of {', '.join(SKILL_VERBS)}")
-        self.disabled_skills = tuple(disabled_skills)
-        # resume: skip placing an object that already sits where its step puts it. Only for an
-        # expert taking over mid-episode (recovery demonstrations); reported results never set it
-        self.resume = resume if isinstance(resume, bool) else resume.lower() in ("1", "true", "yes")
+    def __init__(self, **options):
+        self.options = coerce(ScriptedOptions, options, "policy 'scripted'")
+        self.disabled_skills = self.options.disabled_skills
+        self.resume = self.options.resume
         self._program = None
         self.followed = None  # "plan" or "task": which part of the instruction was executed
         self.skills: list[Skill] = []
@@ -139,7 +148,7 @@ class ScriptedPolicy:
             if skill.verb == "open":
                 joint = art.drawer_joint(scene, fixture, level)
                 needed = _named_objects(scene, memory["later"])
-                yield from clearing.clear_drawer_path(scene, hand, joint, art.open_direction(scene, joint), needed)
+                yield from clearing.clear_drawer_path(scene, hand, joint, open_direction(scene, joint), needed)
                 yield from art.open_drawer(scene, fixture, level)
             else:
                 yield from art.close_drawer(scene, fixture, level)

@@ -15,9 +15,9 @@ import logging
 
 import numpy as np
 
+from bridgelang.grounding.phrases import ground_object, region_site
+from bridgelang.grounding.places import SIDE_DIRECTIONS
 from bridgelang.policies.scripted import skills as sk
-from bridgelang.policies.scripted.grounding import ground_object, region_site
-from bridgelang.policies.scripted.targets import SIDE_DIRECTIONS
 
 log = logging.getLogger("bridgelang.scripted")
 

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 from bridgelang.core.record import EpisodeRecord
+from bridgelang.core.run import RunMeta
 
 RECORDS = "episodes.jsonl"
 META = "run.json"
@@ -98,23 +99,28 @@ def repair_torn_tail(path: Path) -> bool:
         return True
 
 
-def read_meta(run_dir: Path) -> dict:
+def read_meta(run_dir: Path) -> RunMeta:
     path = Path(run_dir) / META
     if not path.exists():
         raise FileNotFoundError(f"{path} not found: expected a run directory written by `pytest bench` (reports/<run-id>)")
-    return json.loads(path.read_text())
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+    return RunMeta.from_dict(data, str(path))
 
 
-def write_meta(run_dir: Path, meta: dict) -> Path:
+def write_meta(run_dir: Path, meta: RunMeta) -> Path:
+    """Write ``run.json`` atomically (a reader never sees half of it)."""
     path = Path(run_dir) / META
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(meta, indent=2, default=str) + "\n")
+    tmp.write_text(json.dumps(meta.to_dict(), indent=2, default=str) + "\n")
     tmp.replace(path)
     return path
 
 
-def read_run(run_dir: Path, *, need_meta: bool = True) -> tuple[dict | None, list[EpisodeRecord]]:
+def read_run(run_dir: Path, *, need_meta: bool = True) -> tuple[RunMeta | None, list[EpisodeRecord]]:
     """A run directory's run.json (None when absent and not needed) and its records, each linked
     to its replay video when the run has one."""
     run_dir = Path(run_dir)

@@ -1,10 +1,11 @@
-"""Where a place or push target is: an object's top, a container's inside, a fixture's region."""
+"""Where a place or push target is: an object's top, a container's inside, a fixture's region,
+an open drawer's pulled-out part."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from bridgelang.policies.scripted.grounding import (
+from bridgelang.grounding.phrases import (
     BESIDE_OFFSET,
     PART_WORDS,
     RIGHT,
@@ -84,11 +85,25 @@ DRAWER_FRONT_MARGIN = 0.065  # m from the front panel's inner face to the placed
 
 def _into_drawer(scene, fixture: str, level: str, site: str, pos) -> Place:
     """An open drawer is mostly still inside the cabinet: aim at the part that is pulled out."""
-    from bridgelang.policies.scripted.articulated import front_inner, open_direction
-
     joint = f"{fixture}_{level}_level"
     out = open_direction(scene, joint)
     floor = min(b.lo[2] for b in scene.joint_part_boxes(joint)) + 0.008
     xy = np.asarray(pos[:2], dtype=float)
     xy = xy + out[:2] * ((front_inner(scene, joint) - DRAWER_FRONT_MARGIN) - float(xy @ out[:2]))
     return Place(xy, float(floor), inside=True, name=fixture, site=site, fixture=fixture)
+
+
+def open_direction(scene, joint: str) -> np.ndarray:
+    """The horizontal world direction a drawer slides out (its q decreases as it opens)."""
+    d = -np.asarray(scene.joint_axis(joint), dtype=float)
+    d[2] = 0.0
+    return d / max(np.linalg.norm(d), 1e-9)
+
+
+def front_inner(scene, joint: str) -> float:
+    """How far along the open direction the front panel's inner face is."""
+    out = open_direction(scene, joint)
+    side = np.array([-out[1], out[0], 0.0])
+    panels = [b for b in scene.joint_part_boxes(joint) if abs(float(b.size @ side)) > 0.1]
+    front = max(panels, key=lambda b: float(b.center @ out))
+    return min(float(c @ out) for c in (front.lo, front.hi))

@@ -1,0 +1,5 @@
+import sys
+
+from bridgelang.cli import main
+
+sys.exit(main())
