@@ -1,6 +1,6 @@
 # Two commands on a fresh machine (Python 3.11, pip, Debian):
 #   make bench   set up .venv, then play `pytest bench -k libero_goal` on the embedded default
-#   make test    set up .venv, then run the unit, property and small simulator tests
+#   make test    set up .venv, then run the unit, property and small simulator tests on two workers
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -23,8 +23,10 @@ $(STAMP): requirements.lock pyproject.toml
 bench: setup
 	MUJOCO_GL=egl $(BIN)/pytest bench -k libero_goal -n 2
 
+# -n 2: the tests on two xdist workers, one BLAS thread each (conftest.py), not pinned to cores (the tests that
+# start a bench of their own need both); about 10 minutes on 2 cores
 test: setup
-	MUJOCO_GL=egl $(BIN)/pytest tests
+	MUJOCO_GL=egl $(BIN)/pytest tests -n 2
 
 clean:
 	rm -rf $(VENV)

@@ -37,6 +37,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bridgelang.core.case import MAIN_SUITES  # noqa: E402 - light; the simulator is imported after runtime.prepare()
+
 NOISE = "noise"  # the reference path with its initial state perturbed
 
 
@@ -291,7 +293,7 @@ def _markdown(doc: dict) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--suites", default="libero_spatial,libero_object,libero_goal,libero_10")
+    ap.add_argument("--suites", default=",".join(MAIN_SUITES))
     ap.add_argument("--tasks", default=None, help="task ids, e.g. 0-9 or 0,3 (default: every task)")
     ap.add_argument("--inits", default="0", help="init states, e.g. 0-9 (default 0)")
     ap.add_argument("--paths", default="stock,fast", help="simulator paths, the reference first (default stock,fast)")
@@ -310,6 +312,7 @@ def main() -> None:
         print(doc["summary"])
         return
     from bridgelang.core.record import EpisodeRecord
+    from bridgelang.core.run import RunMeta
     from bridgelang.core.store import RECORDS, append_record, write_meta
     from bridgelang.envs.protocol import check_sim
 
@@ -335,8 +338,8 @@ def main() -> None:
     arms = list(a.paths) + ([NOISE] if a.noise_floor else [])
     for arm in arms:
         (out / arm / RECORDS).unlink(missing_ok=True)
-        write_meta(out / arm, {"run_id": arm, "sim": a.paths[0] if arm == NOISE else arm,
-                               "perturbation": a.epsilon if arm == NOISE else 0.0, "benchmark": "sim_speed"})
+        write_meta(out / arm, RunMeta(run_id=arm, sim=a.paths[0] if arm == NOISE else arm,
+                                      benchmark={"name": "sim_speed", "perturbation": a.epsilon if arm == NOISE else 0.0}))
     results, errors = [], []
     for done in range(len(jobs)):
         got = result_queue.get()

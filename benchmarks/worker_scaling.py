@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 
 def play(workers: int, args, reports: str) -> dict:
-    from bridgelang.core.store import read_records
+    from bridgelang.core.store import RECORDS, read_records
 
     run_id = f"workers-{workers}"
     selector = " or ".join(f"{args.suite}-t{t:02d}-" for t in args.task_ids)
@@ -36,7 +36,7 @@ def play(workers: int, args, reports: str) -> dict:
     wall = time.perf_counter() - start
     if out.returncode != 0:
         raise SystemExit(f"pytest bench -n {workers} failed (exit {out.returncode}):\n{out.stdout[-3000:]}")
-    records = read_records(Path(reports) / run_id / "episodes.jsonl")
+    records = read_records(Path(reports) / run_id / RECORDS)
     begins = [datetime.fromisoformat(r.started_at) for r in records]
     ends = [b + timedelta(seconds=r.wall_s) for b, r in zip(begins, records)]
     span = (max(ends) - min(begins)).total_seconds()

@@ -141,8 +141,6 @@ def _rows(out: Path) -> dict:
 
 def test_a_teacher_served_over_loopback_its_nonsense_dropped_and_counted(tmp_path):
     """The tiny local Qwen2.5-VL (a stand-in model) behind serve-planner, the openai planner as teacher."""
-    pytest.importorskip("torch")
-    pytest.importorskip("openai")
     from bridgelang.planners.openai_chat import OpenAIPlanner
     from tests import tiny_qwen
     from tests.factories import start_server, stop_server

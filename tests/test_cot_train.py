@@ -10,12 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("torch")
-pytest.importorskip("transformers")
-
-from bridgelang.cot.train import Example, TrainConfig, Trainer, parse_weights, token_weights, weighted_loss  # noqa: E402
-from tests import tiny_qwen  # noqa: E402
-from tests.factories import build_dataset, make_tree  # noqa: E402
+from bridgelang.cot.train import Example, TrainConfig, Trainer, parse_weights, token_weights, weighted_loss
+from tests import tiny_qwen
+from tests.factories import build_dataset, make_tree
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +75,6 @@ def test_a_few_steps_lower_the_loss_save_resume_and_plan_as_hf(tiny_model, data,
 
 
 def test_lora_trains_adapters_only_resumes_and_merges_into_a_planner(tiny_model, data, tmp_path):
-    pytest.importorskip("peft")
     import torch
     import transformers
 

@@ -81,9 +81,9 @@ def test_paraphrases_mean_what_they_say(text, expected):
 def test_a_paraphrased_suite_grounds_to_what_its_original_does():
     """Every LIBERO-PRO ``*_lan`` instruction of the four suites, on its task's recorded first
     frame, grounds to the objects and places its original instruction grounds to."""
-    suites = pytest.importorskip("bridgelang.envs.suites")
     from pathlib import Path
 
+    from bridgelang.envs import suites
     from bridgelang.envs.snapshot import load_snapshot
 
     scenes = Path(__file__).resolve().parents[1] / "fixtures" / "scenes"

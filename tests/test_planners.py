@@ -11,15 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("torch")
-pytest.importorskip("transformers")
-
-from bridgelang.planners import PLANNERS  # noqa: E402
-from bridgelang.planners.cache import PlanCache  # noqa: E402
-from bridgelang.planners.openai_chat import OpenAIPlanner  # noqa: E402
-from tests import tiny_qwen  # noqa: E402
-from tests.factories import start_server, stop_server  # noqa: E402
-from tests.standin_servers import free_port  # noqa: E402
+from bridgelang.planners import PLANNERS
+from bridgelang.planners.cache import PlanCache
+from bridgelang.planners.openai_chat import OpenAIPlanner
+from tests import tiny_qwen
+from tests.factories import start_server, stop_server
+from tests.standin_servers import free_port
 
 TASK = "put the bowl on the plate"
 
@@ -139,7 +136,7 @@ def test_the_cache_spares_the_second_hf_call(tmp_path, hf_planner, frame):
 # -- the official openai client against serve-planner ---------------------------------------------
 @pytest.fixture(scope="module")
 def client(planner_server):
-    openai = pytest.importorskip("openai")
+    import openai
     return openai.OpenAI(base_url=planner_server, api_key="EMPTY", max_retries=0, timeout=60)
 
 
@@ -185,7 +182,7 @@ def test_stop_seed_and_temperature_are_honoured(client, frame):
 
 
 def test_errors_come_in_openais_shape_with_their_status(client, planner_server, frame):
-    openai = pytest.importorskip("openai")
+    import openai
     cases = [
         (openai.BadRequestError, 400, dict(model="tiny", messages=[])),
         (openai.NotFoundError, 404, dict(model="no-such-model", messages=_messages(frame))),
@@ -218,7 +215,7 @@ def test_concurrent_requests_are_queued_and_none_crashes_the_server(client, fram
 
 
 def test_the_server_answers_503_while_the_model_loads(tiny_model, frame):
-    openai = pytest.importorskip("openai")
+    import openai
     proc, url = start_server(tiny_model, wait=False)  # listening, the model still loading
     try:
         early = openai.OpenAI(base_url=url, api_key="EMPTY", max_retries=0, timeout=30)

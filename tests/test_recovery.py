@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 
 from bridgelang.core.case import scene_seed
 from bridgelang.demos.collect import demo_seed
@@ -131,7 +130,6 @@ def test_several_sets_read_as_one_with_unique_episodes(tmp_path):
 
 
 def test_a_warm_start_keeps_the_first_models_statistics_and_records_both_sets(tmp_path):
-    pytest.importorskip("torch")
     from bridgelang.policies.learned.checkpoint import load_checkpoint
     from bridgelang.policies.learned.model import ModelConfig
     from bridgelang.policies.learned.train import TrainConfig, train

@@ -43,7 +43,6 @@ def _stock_chain(mass, j_pos, j_ori, j_full, ee_pos, ee_ori, vel, goal_pos, goal
 
 
 def test_the_compiled_controller_gives_robosuites_torques_bit_for_bit():
-    pytest.importorskip("robosuite")
     from bridgelang.envs import osc_kernel
 
     rng = np.random.default_rng(0)
@@ -72,7 +71,6 @@ def test_the_compiled_controller_gives_robosuites_torques_bit_for_bit():
 
 
 def test_the_observable_timers_sample_where_robosuites_do():
-    pytest.importorskip("robosuite")
     from robosuite.utils.observables import Observable, sensor
 
     from bridgelang.envs.fast_step import advance_timers

@@ -35,9 +35,6 @@ from tests.factories import play
 from tests.fakes import FakeCameraEnv
 from tests.standin_servers import FaultyActServer, FaultyWebsocketServer, free_port, read_json, serve_app_in_thread
 
-pytest.importorskip("json_numpy")
-pytest.importorskip("openpi_client")
-pytest.importorskip("fastapi")
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -274,8 +271,6 @@ def test_serve_policy_refuses_a_privileged_policy():
 
 @pytest.fixture(scope="module")
 def checkpoints(tmp_path_factory):
-    pytest.importorskip("torch")
-    pytest.importorskip("transformers")
     from tests.tiny_openvla import build_checkpoint
 
     root = tmp_path_factory.mktemp("openvla-standin")
@@ -433,12 +428,11 @@ def test_a_camera_on_policys_episode_is_filmed_while_played(tmp_path):
     """--video for a VLA: the MP4 comes from the frames the episode rendered (no replay)."""
     import dataclasses
 
-    pytest.importorskip("imageio_ffmpeg")
     from bridgelang.core.case import Case
     from bridgelang.core.store import VIDEOS, read_lines
     from bridgelang.runner.config import RunConfig
-    from bridgelang.runner.video import live_video_lines
     from bridgelang.runner.session import BenchSession
+    from bridgelang.runner.video import live_video_lines
 
     session = BenchSession(RunConfig(policy="standin-image", planner="none"), "live", tmp_path, video="all")
     session.protocol = dataclasses.replace(session.protocol, max_steps={k: 5 for k in session.protocol.max_steps})

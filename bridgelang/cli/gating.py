@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from bridgelang.analysis.baselines import update_from_run
 from bridgelang.analysis.settings import GateSettings
 from bridgelang.cli.common import add, suites_list
 
@@ -49,8 +50,6 @@ def run_gate(args) -> int:
 
 
 def run_baseline_update(args) -> int:
-    from bridgelang.analysis.baselines import update_from_run
-
     for line in update_from_run(Path(args.run), Path(args.baselines), replace=args.replace):
         print(line)
     print("review the change with `git diff baselines/` before committing it")

@@ -18,6 +18,9 @@ import dataclasses
 from dataclasses import dataclass, field
 
 
+META = "run.json"  # a run directory's metadata file (core.store writes and reads it)
+
+
 class RunMetaError(ValueError):
     """A run.json that is not what the bench writes; the message names the field."""
 
@@ -83,7 +86,7 @@ class RunMeta:
         return json_ready(dataclasses.asdict(self))
 
     @classmethod
-    def from_dict(cls, data: dict, where: str = "run.json") -> "RunMeta":
+    def from_dict(cls, data: dict, where: str = META) -> "RunMeta":
         if not isinstance(data, dict):
             raise RunMetaError(f"{where}: expected a JSON object, got {type(data).__name__}")
         fields = dict(data)

@@ -18,10 +18,9 @@ import time
 from pathlib import Path
 
 from bridgelang.core.record import EpisodeRecord
-from bridgelang.core.run import RunMeta
+from bridgelang.core.run import META, RunMeta
 
 RECORDS = "episodes.jsonl"
-META = "run.json"
 VIDEOS = "videos.jsonl"
 
 

@@ -47,7 +47,7 @@ class FastStepper:
     """Steps one robosuite single-arm OSC_POSE env; re-bind after every hard reset (the model,
     and with it every id, is rebuilt)."""
 
-    def __init__(self, env, path: str = "fast", *, read: tuple[str, ...] = READ_OBSERVABLES):
+    def __init__(self, env, path: str, *, read: tuple[str, ...] = READ_OBSERVABLES):
         if path not in EXTRA_SOLVES:
             raise ValueError(f"unknown simulator path {path!r} for the fast stepper: expected one of "
                              f"{', '.join(EXTRA_SOLVES)}")

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bridgelang.core.case import MAIN_SUITES
 from bridgelang.envs.protocol import base_suite
 from bridgelang.options import coerce, option
 from bridgelang.policies import PolicyInfo
@@ -30,7 +31,7 @@ from bridgelang.policies.actions import openvla_gripper_to_env
 from bridgelang.policies.openvla.preprocess import openvla_image
 
 UNNORM_KEYS = {f"{s}_no_noops": 0.5 + 0.1 * i
-               for i, s in enumerate(("libero_spatial", "libero_object", "libero_goal", "libero_10"))}
+               for i, s in enumerate(MAIN_SUITES)}
 CHUNK = 10  # actions per openpi answer (pi0's LIBERO action horizon)
 
 

@@ -57,7 +57,7 @@ class Arrays:
 SETTLE = np.array([0, 0, 0, 0, 0, 0, -1.0], dtype=np.float32)  # what the env got before the first step
 
 
-def read_sets(roots) -> tuple[list[dict], "pd.DataFrame"]:
+def read_sets(roots) -> tuple[list[dict], object]:
     """The episodes and frames of one or more data sets, episode indices made unique across them."""
     import pandas as pd
 
