@@ -22,9 +22,8 @@ from pathlib import Path
 import pytest
 
 from bridgelang.analysis import baselines as bl
-from bridgelang.analysis import summary
 from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS
-from bridgelang.analysis.gate import GateSettings, gate_run, save_gate
+from bridgelang.analysis.settings import GateSettings
 from bridgelang.core.case import DEFAULT_SEED, MAIN_SUITES
 from bridgelang.core.errors import BackendUnavailable
 from bridgelang.core.run import RunMeta
@@ -254,6 +253,8 @@ def _gate(session, config, run_dir: Path) -> None:
             return
     # --strict is pytest's own flag (it also turns on pytest's strict mode); with --gate it fails on any flip
     settings = GateSettings(strict=bool(config.getoption("strict")))
+    from bridgelang.analysis.gate import gate_run, save_gate  # scipy and statsmodels: the controller's, at the end
+
     result = gate_run(run_dir, baselines_dir, settings, force_regen=regen, against=against, write_missing=enforce or regen)
     save_gate(result, run_dir)
     lines = result.lines()
@@ -267,6 +268,8 @@ def _gate(session, config, run_dir: Path) -> None:
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     if _is_worker(config):
         return
+    from bridgelang.analysis import summary  # scipy and statsmodels: the controller's, at the end
+
     path = _run_dir(config) / RECORDS
     if not path.exists():
         return

@@ -133,6 +133,27 @@ def test_the_server_adds_the_prompt_the_client_sends_the_instruction_as_given(ac
 
 # ---- openpi over websocket ------------------------------------------------------------------
 
+def test_a_served_model_not_its_address_is_in_the_config_hash(act_url, ws_port):
+    """serve-policy says what it hosts; the run's config hash names that, not the port."""
+    from bridgelang.runner.config import RunConfig
+    from bridgelang.serve.policy import make_app
+
+    def run_hash(name, **options):
+        policy = client(name, **options)
+        policy.health()
+        return policy.served, RunConfig(policy=name, policy_options=options).with_served(policy.served).hash
+
+    served, here = run_hash("openvla", url=act_url)
+    assert served == {"policy": "standin-image"}
+    with serve_app_in_thread(make_app(StandinImagePolicy())) as same_model:
+        assert run_hash("openvla", url=same_model, timeout_s="5") == (served, here)  # another port and timeout
+    with serve_app_in_thread(make_app(StandinImagePolicy(center_crop=False))) as other_model:
+        assert run_hash("openvla", url=other_model)[0] == {"policy": "standin-image", "center_crop": "false"}
+        assert run_hash("openvla", url=other_model)[1] != here
+    ws_served, ws_hash = run_hash("openpi", port=ws_port)
+    assert ws_served == served and ws_hash == RunConfig(policy="openpi", policy_options={"port": 1}).with_served(served).hash
+
+
 def test_openpi_replans_every_five_steps_from_the_servers_chunk(ws_port):
     from bridgelang.policies.openpi.client import openpi_observation
 

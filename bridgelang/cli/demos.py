@@ -7,7 +7,7 @@ from pathlib import Path
 
 from bridgelang.cli.common import add, sim_arg, suites_list
 from bridgelang.core.case import MAIN_SUITES
-from bridgelang.demos.collect import CollectConfig, collect
+from bridgelang.demos.collect import CollectConfig, Collection, collect
 from bridgelang.demos.recovery import RecoveryConfig, collect_recovery
 from bridgelang.envs.suites import check_suite
 from bridgelang.policies.learned.checkpoint import DEFAULT, WEIGHTS
@@ -61,7 +61,7 @@ def demo_args(p) -> None:
     sim_arg(p)
 
 
-def collect_demos(args, out: Path) -> dict:
+def collect_demos(args, out: Path) -> Collection:
     suites = [check_suite(s) for s in suites_list(args.suites)]
     cfg = CollectConfig(scenes=args.scenes, seed=args.demo_seed, noise=args.noise, noisy_fraction=args.noisy_fraction,
                         sim=args.sim)
@@ -70,15 +70,15 @@ def collect_demos(args, out: Path) -> dict:
           flush=True)
 
     def progress(suite, task_id, c):
-        print(f"  {suite}-t{task_id:02d}: kept {c['kept']}/{c['played']} (failed {c['failed']}, refused {c['refused']}, "
-              f"errors {c['errors']}; noisy kept {c['kept_noisy']}/{c['played_noisy']}), {c['frames']} frames, "
-              f"{c['seconds']:.0f} s" + (f"; first error: {c['first_error']}" if c.get("first_error") else ""), flush=True)
+        print(f"  {suite}-t{task_id:02d}: kept {c.kept}/{c.played} (failed {c.failed}, refused {c.refused}, "
+              f"errors {c.errors}; noisy kept {c.kept_noisy}/{c.played_noisy}), {c.frames} frames, "
+              f"{c.seconds:.0f} s" + (f"; first error: {c.first_error}" if c.first_error else ""), flush=True)
 
     summary = collect(out, suites, cfg, workers=args.workers, progress=progress)
-    t = summary["totals"]
-    print(f"demonstrations: kept {t['kept']}/{t['played']} episodes ({t['frames']} frames; failed {t['failed']}, "
-          f"refused {t['refused']}, errors {t['errors']}; with noise kept {t['kept_noisy']}/{t['played_noisy']}) "
-          f"in {summary['seconds']:.0f} s", flush=True)
+    t = summary.totals
+    print(f"demonstrations: kept {t.kept}/{t.played} episodes ({t.frames} frames; failed {t.failed}, "
+          f"refused {t.refused}, errors {t.errors}; with noise kept {t.kept_noisy}/{t.played_noisy}) "
+          f"in {summary.seconds:.0f} s", flush=True)
     return summary
 
 
@@ -96,17 +96,17 @@ def run_collect_recovery(args) -> int:
           f"and is recorded; {args.workers} workers -> {args.out}", flush=True)
 
     def progress(suite, task_id, c):
-        print(f"  {suite}-t{task_id:02d}: kept {c['kept']}/{c['played']} (switched at a missed grasp "
-              f"{c['switched_missed_grasp']}, at random {c['switched_random']}; no switch: learner succeeded "
-              f"{c['learner_succeeded']}, let go {c['learner_let_go']}, none {c['no_switch']}; expert failed "
-              f"{c['failed']}, refused {c['refused']}, errors {c['errors']}), {c['frames']} frames, {c['seconds']:.0f} s"
-              + (f"; first error: {c['first_error']}" if c.get("first_error") else ""), flush=True)
+        print(f"  {suite}-t{task_id:02d}: kept {c.kept}/{c.played} (switched at a missed grasp "
+              f"{c.switched_missed_grasp}, at random {c.switched_random}; no switch: learner succeeded "
+              f"{c.learner_succeeded}, let go {c.learner_let_go}, none {c.no_switch}; expert failed "
+              f"{c.failed}, refused {c.refused}, errors {c.errors}), {c.frames} frames, {c.seconds:.0f} s"
+              + (f"; first error: {c.first_error}" if c.first_error else ""), flush=True)
 
     summary = collect_recovery(Path(args.out), suites, cfg, workers=args.workers, progress=progress)
-    t = summary["totals"]
-    print(f"recovery: kept {t['kept']}/{t['played']} scenes ({t['frames']} frames; switched {t['switched_missed_grasp']} "
-          f"at a missed grasp, {t['switched_random']} at random; learner succeeded first {t['learner_succeeded']}, "
-          f"let go first {t['learner_let_go']}) in {summary['seconds']:.0f} s", flush=True)
+    t = summary.totals
+    print(f"recovery: kept {t.kept}/{t.played} scenes ({t.frames} frames; switched {t.switched_missed_grasp} "
+          f"at a missed grasp, {t.switched_random} at random; learner succeeded first {t.learner_succeeded}, "
+          f"let go first {t.learner_let_go}) in {summary.seconds:.0f} s", flush=True)
     return 0
 
 

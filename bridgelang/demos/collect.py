@@ -16,6 +16,8 @@ the scene), so it labels the states the noise led to.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -53,6 +55,69 @@ class CollectConfig:
 EVAL_STATE_TOLERANCE = 1e-6  # closer than this in every qpos coordinate counts as the same scene
 
 
+@dataclass
+class SceneCounts:
+    """What a task's sampled scenes came to; summed over tasks (``total``), a collection's."""
+
+    played: int = 0
+    kept: int = 0
+    failed: int = 0  # played to the step limit without success
+    refused: int = 0
+    errors: int = 0  # the env is rebuilt after each
+    frames: int = 0  # in the kept episodes
+    equal_to_eval_state: int = 0  # sampled scenes dropped: equal to an evaluation init state
+    min_distance_to_eval: float = math.inf  # the closest any sampled scene came to one
+    seconds: float = 0.0
+    first_error: str | None = None
+
+    @classmethod
+    def total(cls, counts: list["SceneCounts"]) -> "SceneCounts":
+        out = cls()
+        for f in dataclasses.fields(cls):
+            values = [getattr(c, f.name) for c in counts]
+            if f.name == "min_distance_to_eval":
+                setattr(out, f.name, min(values, default=math.inf))
+            elif f.name == "first_error":
+                out.first_error = next((v for v in values if v), None)
+            else:
+                setattr(out, f.name, sum(values))
+        return out
+
+    def to_dict(self, *, total: bool = False) -> dict:
+        """As collection.json records it: a total has no seconds of its own (the collection's
+        are beside it) and no first error; a task's first error only when there was one."""
+        out = dataclasses.asdict(self)
+        if total:
+            del out["seconds"], out["first_error"]
+        elif out["first_error"] is None:
+            del out["first_error"]
+        return out
+
+
+@dataclass
+class DemoCounts(SceneCounts):
+    played_noisy: int = 0  # scenes played with DART noise on the motion deltas
+    kept_noisy: int = 0
+
+
+@dataclass
+class Collection:
+    """A collection's summary: written into the data set's meta/collection.json."""
+
+    config: dict
+    suites: list
+    workers: int
+    seconds: float
+    totals: SceneCounts
+    per_task: dict  # task key -> its SceneCounts
+    extra: dict = dataclasses.field(default_factory=dict)  # what a kind of collection adds (recovery: its learner)
+
+    def to_dict(self) -> dict:
+        return {**self.extra, "config": self.config, "suites": self.suites, "workers": self.workers,
+                "seconds": self.seconds, "totals": self.totals.to_dict(total=True),
+                "per_task": {k: c.to_dict() for k, c in self.per_task.items()}}
+
+
 def distance_to_eval_states(state: np.ndarray, eval_states: np.ndarray) -> float:
     """The smallest max-abs qpos difference between a sampled MuJoCo state and the task's
     evaluation init states (both ``sim.get_state().flatten()``: time, qpos, qvel)."""
@@ -61,33 +126,29 @@ def distance_to_eval_states(state: np.ndarray, eval_states: np.ndarray) -> float
     return float(np.min(np.max(np.abs(eval_states[:, 1:1 + nq] - state[1:1 + nq]), axis=1)))
 
 
-def play_sampled_scenes(suite: str, task_id: int, seeds: list[int], play, counts: dict, *, protocol_name: str,
+def play_sampled_scenes(suite: str, task_id: int, seeds: list[int], play, counts: SceneCounts, *, protocol_name: str,
                         sim: str) -> list[Episode]:
     """The scene loop both collectors share: per seed a freshly sampled scene (dropped and
     counted if it equals an evaluation init state), the protocol's settle, the scene's tokens;
     then ``play(env, task, protocol, k, seed, initial, layout)`` plays it and returns the episode
     to keep, ``None`` for a failure, or ``False`` for a scene that yields nothing (it counts why
     itself). A refusal or an error is counted, the env rebuilt after an error, and the loop goes
-    on. Returns the kept episodes; ``counts`` gains played, kept, failed, refused, errors, frames,
-    equal_to_eval_state, min_distance_to_eval and seconds."""
+    on. Returns the kept episodes, and counts them in ``counts``."""
     runtime.prepare()
     protocol, task = get_protocol(protocol_name), get_task(suite, task_id)
-    for key in ("played", "kept", "failed", "refused", "errors", "frames", "equal_to_eval_state"):
-        counts.setdefault(key, 0)
-    counts.setdefault("min_distance_to_eval", float("inf"))
     eval_states = np.asarray(init_states(suite, task_id))
     kept: list[Episode] = []
     start = time.perf_counter()
     env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=sim)
     try:
         for k, seed in enumerate(seeds):
-            counts["played"] += 1
+            counts.played += 1
             try:
                 initial = env.reset_sampled(seed)
                 distance = distance_to_eval_states(initial, eval_states)
-                counts["min_distance_to_eval"] = min(counts["min_distance_to_eval"], distance)
+                counts.min_distance_to_eval = min(counts.min_distance_to_eval, distance)
                 if distance < EVAL_STATE_TOLERANCE:  # never train on an evaluation scene
-                    counts["equal_to_eval_state"] += 1
+                    counts.equal_to_eval_state += 1
                     continue
                 settle(env, protocol)
                 layout = Layout.of(env.scene)
@@ -95,29 +156,29 @@ def play_sampled_scenes(suite: str, task_id: int, seeds: list[int], play, counts
                     raise ValueError(f"{task.key} has {len(layout.tokens)} tokens, more than {MAX_TOKENS}")
                 ep = play(env, task, protocol, k, seed, initial, layout)
             except Refusal:
-                counts["refused"] += 1
+                counts.refused += 1
                 continue
             except Exception as exc:  # noqa: BLE001 - a broken episode is counted and the env rebuilt
-                counts["errors"] += 1
-                counts.setdefault("first_error", f"{type(exc).__name__}: {exc}"[:300])
+                counts.errors += 1
+                counts.first_error = counts.first_error or f"{type(exc).__name__}: {exc}"[:300]
                 env.close()
                 env = LiberoEnv(task, cameras=False, env_seed=protocol.env_seed, sim=sim)
                 continue
             if ep is False:
                 continue
             if ep is None:
-                counts["failed"] += 1
+                counts.failed += 1
                 continue
             kept.append(ep)
-            counts["kept"] += 1
-            counts["frames"] += len(ep)
+            counts.kept += 1
+            counts.frames += len(ep)
     finally:
         env.close()
-    counts["seconds"] = round(time.perf_counter() - start, 1)
+    counts.seconds = round(time.perf_counter() - start, 1)
     return kept
 
 
-def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Episode], dict]:
+def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Episode], DemoCounts]:
     """Play ``cfg.scenes`` sampled scenes of one task; (kept episodes, counts)."""
 
     def play(env, task, protocol, k, seed, initial, layout):
@@ -138,11 +199,11 @@ def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Epi
                             before_step=noise_and_record)
         if not played.success:
             return None
-        counts["kept_noisy"] += int(noisy)
+        counts.kept_noisy += int(noisy)
         return ep
 
     seeds = [demo_seed(suite, task_id, k, cfg.seed) for k in range(cfg.scenes)]
-    counts = {"played_noisy": sum(is_noisy(k, cfg.noisy_fraction) for k in range(cfg.scenes)), "kept_noisy": 0}
+    counts = DemoCounts(played_noisy=sum(is_noisy(k, cfg.noisy_fraction) for k in range(cfg.scenes)))
     kept = play_sampled_scenes(suite, task_id, seeds, play, counts, protocol_name=cfg.protocol, sim=cfg.sim)
     return kept, counts
 
@@ -156,10 +217,10 @@ def _collect_one(args):
     return args[:2], collect_task(*args)
 
 
-def collect_into(root, jobs: list[tuple], worker, count_keys: tuple[str, ...], workers: int, progress=None) -> dict:
+def collect_into(root, suites: list[str], jobs: list[tuple], worker, counts_type: type, workers: int, progress=None,
+                 config: dict | None = None, extra: dict | None = None) -> Collection:
     """Run ``worker`` over (suite, task_id, cfg) jobs in pinned processes, writing their episodes
-    into a new data set at ``root`` in job order; returns the summary's per-task counts, totals
-    and seconds (the caller adds its own fields and closes ``summary["writer"]``)."""
+    into a new data set at ``root`` in job order, and close it with the collection's summary."""
     writer, per_task, start = DatasetWriter(root), {}, time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers, initializer=_pin_worker) as pool:
         for (suite, task_id), (episodes, counts) in pool.map(worker, jobs):
@@ -168,21 +229,16 @@ def collect_into(root, jobs: list[tuple], worker, count_keys: tuple[str, ...], w
             per_task[f"{suite}-t{task_id:02d}"] = counts
             if progress is not None:
                 progress(suite, task_id, counts)
-    totals = {k: sum(c[k] for c in per_task.values()) for k in count_keys}
-    totals["min_distance_to_eval"] = min(c["min_distance_to_eval"] for c in per_task.values())
-    return {"writer": writer, "seconds": round(time.perf_counter() - start, 1), "totals": totals, "per_task": per_task}
+    summary = Collection(config=dict(config or {}), suites=list(suites), workers=workers, seconds=round(time.perf_counter() - start, 1),
+                         totals=counts_type.total(list(per_task.values())), per_task=per_task, extra=dict(extra or {}))
+    writer.close(summary.to_dict())
+    return summary
 
 
-def collect(root, suites: list[str], cfg: CollectConfig, workers: int = 2, progress=None) -> dict:
+def collect(root, suites: list[str], cfg: CollectConfig, workers: int = 2, progress=None) -> Collection:
     """Collect every task of ``suites`` into the data set at ``root``; returns the collection summary."""
     jobs = [(s, t.task_id, cfg) for s in suites for t in tasks(s)]
-    run = collect_into(root, jobs, _collect_one, ("played", "kept", "failed", "refused", "errors", "played_noisy",
-                                                  "kept_noisy", "frames", "equal_to_eval_state"), workers, progress)
-    writer = run.pop("writer")
-    summary = {"config": cfg.__dict__, "suites": suites, "workers": workers, "seconds": run["seconds"],
-               "totals": run["totals"], "per_task": run["per_task"]}
-    writer.close(summary)
-    return summary
+    return collect_into(root, suites, jobs, _collect_one, DemoCounts, workers, progress, config=dataclasses.asdict(cfg))
 
 
 def _pin_worker() -> None:

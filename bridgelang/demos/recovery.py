@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from bridgelang.core.seeds import RECOVERY, derive_seed
-from bridgelang.demos.collect import collect_into, play_sampled_scenes
+from bridgelang.demos.collect import Collection, SceneCounts, collect_into, play_sampled_scenes
 from bridgelang.envs.protocol import DEFAULT_SIM
 from bridgelang.envs.suites import tasks
 from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED, sha256
@@ -63,8 +63,13 @@ class RecoveryConfig:
     sim: str = DEFAULT_SIM
 
 
-COUNTS = ("played", "kept", "failed", "refused", "errors", "switched_missed_grasp", "switched_random",
-          "learner_succeeded", "learner_let_go", "no_switch", "frames", "equal_to_eval_state")
+@dataclass
+class RecoveryCounts(SceneCounts):
+    switched_missed_grasp: int = 0  # control passed at a missed grasp
+    switched_random: int = 0  # ... at the random step
+    learner_succeeded: int = 0  # no switch: the learner finished the task first
+    learner_let_go: int = 0  # no switch: the learner put an object down first (without resume)
+    no_switch: int = 0  # no switch and no success within the step limit
 
 
 class SwitchRule:
@@ -97,10 +102,10 @@ class SwitchRule:
         return None
 
 
-def recover_task(suite: str, task_id: int, cfg: RecoveryConfig) -> tuple[list[Episode], dict]:
+def recover_task(suite: str, task_id: int, cfg: RecoveryConfig) -> tuple[list[Episode], RecoveryCounts]:
     """Play ``cfg.scenes`` sampled scenes of one task with a takeover each; (kept episodes, counts)."""
     learner = LearnedStatePolicy(checkpoint=cfg.checkpoint, replan=cfg.replan)
-    counts = {k: 0 for k in COUNTS}
+    counts = RecoveryCounts()
 
     def play(env, task, protocol, k, seed, initial, layout):
         limit = protocol.max_steps_for(suite)
@@ -118,9 +123,10 @@ def recover_task(suite: str, task_id: int, cfg: RecoveryConfig) -> tuple[list[Ep
         learned = play_steps(env, learner, task.language, limit, privileged=True, after_step=takeover)
         if learned.success or reason is None:
             gave_up = rule.let_go and not cfg.resume
-            counts["learner_succeeded" if learned.success else "learner_let_go" if gave_up else "no_switch"] += 1
+            outcome = "learner_succeeded" if learned.success else "learner_let_go" if gave_up else "no_switch"
+            setattr(counts, outcome, getattr(counts, outcome) + 1)
             return False
-        counts[f"switched_{reason}"] += 1
+        setattr(counts, f"switched_{reason}", getattr(counts, f"switched_{reason}") + 1)
         ep = Episode(suite, task_id, task.language, seed, 0.0, layout.names, initial,
                      extra={"source": "recovery", "switch_step": learned.steps, "switch_reason": reason})
         expert = ScriptedPolicy(resume=cfg.resume)
@@ -142,14 +148,11 @@ def _recover_one(args):
     return args[:2], recover_task(*args)
 
 
-def collect_recovery(root, suites: list[str], cfg: RecoveryConfig, workers: int = 2, progress=None) -> dict:
+def collect_recovery(root, suites: list[str], cfg: RecoveryConfig, workers: int = 2, progress=None) -> Collection:
     """Recovery episodes for every task of ``suites`` into the data set at ``root``; the summary."""
     checkpoint = NAMED.get(cfg.checkpoint) or cfg.checkpoint or str(DEFAULT)
     jobs = [(s, t.task_id, cfg) for s in suites for t in tasks(s)]
-    run = collect_into(root, jobs, _recover_one, COUNTS, workers, progress)
-    writer = run.pop("writer")
-    summary = {"kind": "recovery (expert takeover from the learner's states)", "config": asdict(cfg),
-               "learner_weights_sha256": sha256(Path(checkpoint) / "model.pt"), "suites": suites, "workers": workers,
-               **run}
-    writer.close(summary)
-    return summary
+    learner = {"kind": "recovery (expert takeover from the learner's states)",
+               "learner_weights_sha256": sha256(Path(checkpoint) / "model.pt")}
+    return collect_into(root, suites, jobs, _recover_one, RecoveryCounts, workers, progress, config=asdict(cfg),
+                        extra=learner)

@@ -126,6 +126,8 @@ def _normalised(record: dict) -> dict:
     """The record with its options as this code fills them in (everything else as recorded)."""
     if not record:
         return {}
+    # recorded before the simulator paths, or before servers said what they host
+    record = {**record, "sim": record.get("sim", "stock"), "served": record.get("served", {})}
     try:
         read = RunConfig.from_record(record)
     except (ValueError, KeyError, TypeError):
