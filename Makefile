@@ -14,10 +14,12 @@ setup: $(STAMP)
 $(STAMP): requirements.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -r requirements.lock
+	# --no-compile: bytecode is written on first import instead, for the modules that are imported
+	# (compiling all of torch and transformers up front took about a minute of set-up)
+	$(BIN)/pip install --quiet --no-compile -r requirements.lock
 	# openpi's client: --no-deps because its metadata pins numpy<2, which its code does not need
-	$(BIN)/pip install --quiet --no-deps openpi-client==0.1.2
-	$(BIN)/pip install --quiet --no-deps -e .
+	$(BIN)/pip install --quiet --no-compile --no-deps openpi-client==0.1.2
+	$(BIN)/pip install --quiet --no-compile --no-deps -e .
 	touch $(STAMP)
 
 bench: setup

@@ -44,9 +44,9 @@ from bridgelang.policies import POLICIES
 from bridgelang.registry import UnknownNameError
 from bridgelang.runner.config import DEFAULT_EPISODES, BenchConfig, key_values, resumed
 from bridgelang.runner.replay import replay_run
-from bridgelang.runner.video import live_video_lines
 from bridgelang.runner.session import BenchSession, build_policy
 from bridgelang.runner.shards import parse_shard, shard_cases
+from bridgelang.runner.video import live_video_lines
 
 RUN_ID_KEY = "bridgelang_run_id"
 VIDEO_CHOICES = ("none", "failures", "all")

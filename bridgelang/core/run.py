@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-
 META = "run.json"  # a run directory's metadata file (core.store writes and reads it)
 
 
