@@ -46,9 +46,10 @@ def test_cleaning_is_idempotent_and_clean(text):
 
 @given(tasks, plans, st.integers(0, 49), st.integers(0, 10_000))
 def test_fusion(task, plan, init_state, seed):
-    assert fuse(task, "none", plan) == task
+    assert fuse(task, "none", plan) == task and fuse(task, "blank", plan) == ""
     cleaned = clean_plan(plan)
-    for mode in MODES[1:]:
+    assert fuse(task, "subgoals_only", plan, cleaned) == cleaned.strip().rstrip(_END) + "."
+    for mode in [m for m in MODES if m not in ("none", "blank", "subgoals_only")]:
         fused = fuse(task, mode, plan, cleaned, init_state=init_state, seed=seed)
         assert fused == fuse(task, mode, plan, cleaned, init_state=init_state, seed=seed)  # seeded: same case, same text
         head = task.rstrip(_END) + "? "
@@ -57,8 +58,10 @@ def test_fusion(task, plan, init_state, seed):
         appended = fused[len(head):-1]
         if mode in ("random", "common_action"):
             assert len(appended) == len(cleaned)
-        if mode == "cleaned":
+        if mode in ("cleaned", "other_plan"):
             assert appended == cleaned
+        if mode == "shuffled":
+            assert sorted(appended.split("; ")) == sorted(cleaned.split("; "))
 
 
 def test_the_papers_example_fuses_exactly():

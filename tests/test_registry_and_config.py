@@ -102,7 +102,7 @@ def test_cases_cover_the_grid_grouped_by_task():
 
 
 def test_plan_modes_need_a_planner():
-    assert check_modes("all") == ("none", "cleaned", "raw", "full", "random", "common_action")
+    assert check_modes("paper") == ("none", "cleaned", "raw", "full", "random", "common_action")
     assert fuse("put the bowl on the plate", "none") == "put the bowl on the plate"
     with pytest.raises(UnknownNameError, match="fusion mode 'clean'; did you mean 'cleaned'"):
         check_modes("none,clean")

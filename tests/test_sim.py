@@ -130,9 +130,9 @@ def test_unknown_option_values_fail_at_collection():
 
 
 def test_all_six_modes_on_one_episode_share_one_plan(tmp_path):
-    """--modes all on one (task, init state): six records, one planner call, the rest cached."""
+    """--modes paper on one (task, init state): six records, one planner call, the rest cached."""
     cmd = [sys.executable, "-m", "pytest", "bench", "-q", "-k", "libero_goal-t08-i00", "--suites", "libero_goal",
-           "--modes", "all", "--reports-dir", str(tmp_path), "--run-id", "six", "-p", "no:cacheprovider",
+           "--modes", "paper", "--reports-dir", str(tmp_path), "--run-id", "six", "-p", "no:cacheprovider",
            "--plan-cache", str(tmp_path / "plans.sqlite")]
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]

@@ -11,13 +11,16 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from bridgelang.core.seeds import CASE, derive_seed
+from bridgelang.core.seeds import CASE, DONOR, derive_seed
 
 # The paper's suite order, used wherever suites are listed; other suites follow alphabetically.
 MAIN_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")
 DEFAULT_SEED = 7  # the OpenVLA protocol's seed
-# Fusion modes in the order of the paper's tables (none first: every mode is compared with it).
-MODES = ("none", "cleaned", "raw", "full", "random", "common_action")
+# Fusion modes in the order of the paper's tables (none first: every mode is compared with it)...
+PAPER_MODES = ("none", "cleaned", "raw", "full", "random", "common_action")
+# ... then the controls that isolate one factor each (text.fuse says what each one sends)
+CONTROL_MODES = ("blank", "shuffled", "other_plan", "subgoals_only")
+MODES = PAPER_MODES + CONTROL_MODES
 
 _ID = re.compile(r"^(?P<suite>[A-Za-z0-9_.]+)-t(?P<task>\d+)-i(?P<init>\d+)-s(?P<seed>-?\d+)-(?P<mode>[a-z_]+)$")
 
@@ -59,6 +62,15 @@ def scene_seed(suite: str, task_id: int, init_state: int, seed: int) -> int:
     """The seed of a case's scene, policy sampling and controls: a function of the case alone
     (not of what ran before it, nor of the worker), the same for every mode."""
     return derive_seed(CASE, suite, task_id, init_state, seed)
+
+
+def donor_task(suite: str, task_id: int, n_tasks: int) -> int:
+    """The other task of the suite whose plan mode ``other_plan`` appends: every task of a suite
+    is shifted by one seeded offset in 1..n-1, so no task is its own donor and each task is one
+    task's donor."""
+    if n_tasks < 2:
+        raise ValueError(f"{suite} has {n_tasks} task; mode other_plan needs another task of the same suite")
+    return (task_id + 1 + derive_seed(DONOR, suite) % (n_tasks - 1)) % n_tasks
 
 
 def suite_order(suites) -> list[str]:

@@ -96,6 +96,10 @@ class EpisodeRecord:
     success: bool = False  # the environment's own check_success
     steps: int = 0
     first_success_step: int | None = None
+    # the probe (envs.suites): the task the scene was made for, when it is another one, and the
+    # first step its goal held; None when the suite has no such task (or the goal never held)
+    shortcut_task: str | None = None
+    shortcut_step: int | None = None
     status: str = "ok"  # one of STATUSES
     error: str | None = None  # the reason, for "error" and "refused"
     trajectory_hash: str | None = None  # sha256 of the actions and the final simulator state
@@ -109,6 +113,7 @@ class EpisodeRecord:
     plan_fallback: bool = False  # the plan was unusable: the policy got the task alone
     plan_executable: float | None = None  # cleaned clauses the grammar grounds in the first frame (runner.executable)
     plan_unexecutable: list = field(default_factory=list)  # why each other clause does not ground
+    plan_task_id: int | None = None  # the task the plan was made for: another task of the suite in mode other_plan
     # features of the trajectory's tail for the failure-mode labels (analysis.failure_modes)
     trajectory: TrajectoryFeatures | None = None
     plan_s: float = 0.0
@@ -147,6 +152,11 @@ class EpisodeRecord:
     @property
     def is_refused(self) -> bool:
         return self.status == "refused"
+
+    @property
+    def shortcut(self) -> bool | None:
+        """The probe's shortcut: did the episode reach the scene's own task's goal (None: no probe)."""
+        return None if self.shortcut_task is None else self.shortcut_step is not None
 
     @property
     def outcome(self) -> tuple[bool, str]:

@@ -9,6 +9,7 @@ of different uses apart: a demonstration scene never shares a seed with an evalu
 | `bridgelang-case`     | a case's scene, policy sampling and controls        | suite, task, init state, seed  |
 | `bridgelang-demo`     | a demonstration's freshly sampled scene             | suite, task, scene k, seed     |
 | `bridgelang-recovery` | a recovery demonstration's sampled scene            | suite, task, scene k, seed     |
+| `bridgelang-donor`    | which other task's plan mode `other_plan` appends   | suite                          |
 
 The text controls (``text.fuse.control_rng``) key on ``task|init state|seed|mode`` with no
 namespace: that key predates namespaces, and changing it would change every control text and
@@ -22,6 +23,7 @@ import hashlib
 CASE = "bridgelang-case"
 DEMO = "bridgelang-demo"
 RECOVERY = "bridgelang-recovery"
+DONOR = "bridgelang-donor"
 
 
 def derive_seed(namespace: str, *parts, nbytes: int = 4, sep: str = "/") -> int:

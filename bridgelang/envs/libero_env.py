@@ -32,7 +32,7 @@ from bridgelang.envs import runtime
 from bridgelang.envs.fast_step import READ_OBSERVABLES, FastStepper
 from bridgelang.envs.protocol import DEFAULT_SIM, check_sim
 from bridgelang.envs.scene import SceneView
-from bridgelang.envs.suites import TaskSpec, init_states
+from bridgelang.envs.suites import TaskSpec, goal_conjuncts, init_states
 
 CAMERAS = ("agentview", "robot0_eye_in_hand")
 
@@ -135,6 +135,17 @@ class LiberoEnv:
         if self._stepper is not None and self._stepped:
             return self._stepper.success
         return bool(self._env.check_success())
+
+    def goal_holds(self, bddl_path: str) -> bool:
+        """Whether another task's BDDL goal (every conjunct) holds in this scene: the evaluator's
+        view, for the probe of whether a policy followed its instruction or replayed the scene's
+        own task. Neither the policy nor the planner reads a goal."""
+        domain = self._env.env
+        missing = [name for conjunct in goal_conjuncts(bddl_path) for name in conjunct[1:]
+                   if name not in domain.object_states_dict]
+        if missing:
+            raise ValueError(f"the goal of {bddl_path} names {sorted(set(missing))}, which this scene lacks")
+        return all(bool(domain._eval_predicate(list(conjunct))) for conjunct in goal_conjuncts(bddl_path))
 
     def state_digest(self) -> bytes:
         """The full simulator state (time, qpos, qvel), for the trajectory hash."""

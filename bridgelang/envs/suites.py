@@ -10,21 +10,33 @@ The instruction of an original suite is LIBERO's benchmark table's language, the
 openpi and LeRobot evaluate with. A perturbation suite's instruction is its BDDL's
 ``(:language ...)``: that is where the perturbation lives (the table gives ``_lan`` suites the
 original, name-derived string, not the paraphrase).
+
+The language-following probe: a task whose scene was made for another task has a *shortcut*,
+that other task, whose BDDL goal the evaluator checks at every step beside the task's own (a
+policy that replays the scene's memorised task reaches the shortcut, not the instruction). A
+LIBERO-PRO ``*_task`` suite's task N keeps the scene of its base suite's task N and changes the
+goal and the instruction: its shortcut is that base task. ``libero_goal_other_task`` is made
+here from libero_goal, whose ten tasks share one scene (their BDDL files differ only in the goal,
+the instruction and the objects of interest): its task N plays task N's scene and init states
+with the instruction and goal of task ``core.case.donor_task("libero_goal", N)``, and its
+shortcut is task N.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import io
 import os
 import re
 from dataclasses import dataclass
 
-from bridgelang.core.case import MAIN_SUITES, suite_order
+from bridgelang.core.case import MAIN_SUITES, donor_task, suite_order
 from bridgelang.registry import check_name
 
 ORIGINAL_SUITES = MAIN_SUITES + ("libero_90",)
+OTHER_TASK_SUITES = {"libero_goal_other_task": "libero_goal"}  # made here: a suite's scenes, another task's goal
 N_INIT_STATES = 50
 _LANGUAGE = re.compile(r"\(:language\s+(.*?)\)\s*$", re.M | re.S)
 
@@ -38,6 +50,8 @@ class TaskSpec:
     bddl_path: str
     init_states_path: str
     language_source: str = "benchmark"  # "benchmark" (LIBERO's table) or "bddl"
+    shortcut_key: str = ""  # the task the scene was made for, when it is another one (the probe's shortcut)
+    shortcut_bddl: str = ""  # its BDDL file, whose goal the evaluator checks beside this task's
 
     @property
     def key(self) -> str:
@@ -61,7 +75,7 @@ def _benchmark(suite: str):
 def available_suites() -> tuple[str, ...]:
     """Suites whose every task has its BDDL file, init states and object models installed, in the
     paper's order."""
-    return tuple(suite_order(s for s in _benchmark_dict() if _complete(s)))
+    return tuple(suite_order([*(s for s in _benchmark_dict() if _complete(s)), *OTHER_TASK_SUITES]))
 
 
 def _complete(suite: str) -> bool:
@@ -107,7 +121,7 @@ def _asset_loads(category: str) -> bool:
 
 
 def check_suite(suite: str) -> str:
-    if suite in ORIGINAL_SUITES:  # known without reading LIBERO's tables
+    if suite in ORIGINAL_SUITES or suite in OTHER_TASK_SUITES:  # known without reading LIBERO's tables
         return suite
     return check_name("suite", suite, list(available_suites()))
 
@@ -130,7 +144,9 @@ def bddl_language(path: str) -> str | None:
 
 @functools.cache
 def tasks(suite: str) -> tuple[TaskSpec, ...]:
-    bench = _benchmark(check_suite(suite))
+    if check_suite(suite) in OTHER_TASK_SUITES:
+        return _other_task_suite(suite)
+    bench = _benchmark(suite)
     out = []
     for i in range(bench.n_tasks):
         t, bddl = bench.get_task(i), _bddl(bench, i)
@@ -138,6 +154,24 @@ def tasks(suite: str) -> tuple[TaskSpec, ...]:
         if suite not in ORIGINAL_SUITES:
             language, source = bddl_language(bddl) or t.language, "bddl"
         out.append(TaskSpec(suite, i, t.name, language, bddl, _init_path(bench, i), source))
+    if suite.endswith("_task") and base_of(suite) in ORIGINAL_SUITES:  # the base task's scene, another goal
+        out = [dataclasses.replace(t, shortcut_key=b.key, shortcut_bddl=b.bddl_path) for t, b in zip(out, tasks(base_of(suite)))]
+    return tuple(out)
+
+
+def base_of(suite: str) -> str:
+    """``libero_goal_task`` -> ``libero_goal``."""
+    return suite.removesuffix("_task")
+
+
+def _other_task_suite(suite: str) -> tuple[TaskSpec, ...]:
+    base = tasks(OTHER_TASK_SUITES[suite])
+    out = []
+    for scene in base:
+        told = base[donor_task(scene.suite, scene.task_id, len(base))]
+        out.append(TaskSpec(suite, scene.task_id, f"{told.name}__in_the_scene_of__{scene.name}", told.language,
+                            told.bddl_path, scene.init_states_path, told.language_source, shortcut_key=scene.key,
+                            shortcut_bddl=scene.bddl_path))
     return tuple(out)
 
 
@@ -151,8 +185,19 @@ def get_task(suite: str, task_id: int) -> TaskSpec:
 @functools.cache
 def init_states(suite: str, task_id: int):
     """The task's fixed initial MuJoCo states, shape (n, state size): 50 in LIBERO's own suites,
-    10 in some LIBERO-PRO ones."""
-    return _benchmark(check_suite(suite)).get_task_init_states(task_id)
+    10 in some LIBERO-PRO ones; a made suite's are those of the scene it plays."""
+    if check_suite(suite) in OTHER_TASK_SUITES:
+        return init_states(OTHER_TASK_SUITES[suite], task_id)
+    return _benchmark(suite).get_task_init_states(task_id)
+
+
+@functools.cache
+def goal_conjuncts(bddl_path: str) -> tuple[tuple[str, ...], ...]:
+    """A task's BDDL goal as its conjuncts, e.g. ``(("on", "akita_black_bowl_1", "plate_1"),)``:
+    for the evaluator only (never a policy's or a planner's input)."""
+    from libero.libero.envs.bddl_utils import robosuite_parse_problem
+
+    return tuple(tuple(state) for state in robosuite_parse_problem(bddl_path)["goal_state"])
 
 
 def n_init_states(suite: str) -> int:

@@ -1,7 +1,7 @@
 """From the first frame to the policy's instruction: plan once, clean once, fuse for the mode.
 
 ``Instructor`` returns an ``Instruction``: the final instruction and everything the record
-keeps of the plan (raw, cleaned, status, findings, executability). The plan is cleaned here,
+keeps of the plan (raw, cleaned, status, findings, executability, which task it was made for). The plan is cleaned here,
 once, and ``text.fuse`` takes the cleaned text. A planner error or a degenerate plan never
 silently becomes mode ``none``: the instruction keeps the plan's status and findings, the
 policy gets the task alone, and ``plan_fallback`` says so.
@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from bridgelang.core.case import Case
 from bridgelang.runner.executable import plan_executability
 from bridgelang.text.clean import clean_plan
-from bridgelang.text.fuse import fuse
+from bridgelang.text.fuse import PLANLESS_MODES, fuse
 
 FIRST_FRAME_CAMERA = "agentview"
 
@@ -33,6 +33,7 @@ class Instruction:
     plan_fallback: bool = False
     plan_executable: float | None = None
     plan_unexecutable: list = field(default_factory=list)
+    plan_task_id: int | None = None  # the task the plan was made for: the case's own, another one's for other_plan
 
 
 class InstructionFailed(Exception):
@@ -50,18 +51,37 @@ def first_frame(env, info, task: str):
     return image, (env.scene if info.privileged else None)
 
 
+@dataclass(frozen=True)
+class DonorFrame:
+    """What the planner is given for the donor's case of mode ``other_plan``."""
+
+    task_id: int
+    task: str
+    image: object
+    scene: object
+
+
 class Instructor:
-    def __init__(self, planner, mode: str):
-        self.planner, self.mode = planner, mode
+    """``donor(case) -> DonorFrame``: the first frame of another task's case, which mode
+    ``other_plan`` plans on (``DonorFrames``); the other modes plan on the episode's own."""
+
+    def __init__(self, planner, mode: str, donor=None):
+        self.planner, self.mode, self.donor = planner, mode, donor
 
     def __call__(self, env, case: Case, task: str) -> Instruction:
-        if self.mode == "none":
-            return Instruction(instruction=task)
-        image, scene = first_frame(env, self.planner.info, task)
-        result = self.planner.plan(image, task, scene)
+        if self.mode in PLANLESS_MODES:
+            return Instruction(instruction=fuse(task, self.mode))
+        if self.mode == "other_plan":
+            if self.donor is None:
+                raise ValueError("mode other_plan needs the donor task's first frame: give the Instructor a donor")
+            frame = self.donor(case)
+            planned_for, result = frame.task_id, self.planner.plan(frame.image, frame.task, frame.scene)
+        else:
+            image, scene = first_frame(env, self.planner.info, task)
+            planned_for, result = case.task_id, self.planner.plan(image, task, scene)
         out = Instruction(instruction=task, plan_status=result.status, plan_raw=result.raw,
                           plan_findings=[f.code for f in result.findings], plan_cached=result.cached,
-                          plan_error=result.error or result.degenerate)
+                          plan_error=result.error or result.degenerate, plan_task_id=planned_for)
         if result.plan is None:
             out.plan_fallback = True
             return out

@@ -94,6 +94,19 @@ def play_steps(env, policy, instruction: str, max_steps: int, *, privileged: boo
 
 
 @dataclass
+class GoalWatch:
+    """The first step at which another task's goal held in the episode's scene: the probe's
+    shortcut (``envs.suites``). The evaluator reads that goal; the policy never does."""
+
+    bddl_path: str
+    first_step: int | None = None
+
+    def __call__(self, env, step: int) -> None:
+        if self.first_step is None and env.goal_holds(self.bddl_path):
+            self.first_step = step
+
+
+@dataclass
 class Outcome:
     """How a bench episode ended: the record's outcome fields."""
 
@@ -102,6 +115,7 @@ class Outcome:
     success: bool = False
     steps: int = 0
     first_success_step: int | None = None
+    shortcut_step: int | None = None  # the first step the scene's own task's goal held (probe suites)
     status: str = "ok"
     error: str | None = None
     trajectory_hash: str | None = None
@@ -116,23 +130,24 @@ Instruct = Callable[[object, Case, str], Instruction]  # (env on the settled fir
 
 
 def run_episode(env, policy, case: Case, task: str, max_steps: int, protocol: Protocol,
-                instruct: Instruct | None = None, on_step=None) -> tuple[Instruction, Outcome]:
+                instruct: Instruct | None = None, on_step=None, shortcut: str = "") -> tuple[Instruction, Outcome]:
     """Play ``case`` with ``policy``: (the instruction it was given, how it ended).
 
     ``instruct``, when given, runs once on the settled first frame, before the first action,
     and says what the policy is told (the task alone without it). ``on_step(env)``, when given,
-    runs after the settle and after every step (a video recorder)."""
+    runs after the settle and after every step (a video recorder). ``shortcut``, a BDDL file:
+    its goal is checked after every step and the first step it held recorded."""
     outcome = Outcome(scene_seed=case.scene_seed,
                       started_at=datetime.now(timezone.utc).isoformat(timespec="milliseconds"))
     instruction = Instruction(instruction=task)
     start, timers, played = time.perf_counter(), Timers(), Played()
+    watch = GoalWatch(shortcut) if shortcut else None
     try:
         instruction = _settle_and_instruct(env, policy, case, task, protocol, timers, instruct, on_step)
         with timers.policy:
             policy.reset(instruction.instruction, outcome.scene_seed, suite=case.suite)
-        after = (lambda e, t, a: on_step(e)) if on_step is not None else None
         play_steps(env, policy, instruction.instruction, max_steps, privileged=policy.info.privileged, played=played,
-                   timers=timers, after_step=after)
+                   timers=timers, after_step=_after_step(on_step, watch))
     except InstructionFailed as exc:
         instruction = exc.instruction
         outcome.status, outcome.error = "error", _reason(exc.__cause__ or exc)
@@ -141,6 +156,7 @@ def run_episode(env, policy, case: Case, task: str, max_steps: int, protocol: Pr
     except Exception as exc:  # noqa: BLE001 - any failure is recorded, the run goes on
         outcome.status, outcome.error = "error", _reason(exc)
     outcome.steps, outcome.success = played.steps, played.success
+    outcome.shortcut_step = watch.first_step if watch is not None else None
     outcome.first_success_step = played.steps if played.success else None
     if played.eef:
         outcome.trajectory = trajectory_features(played.eef, played.actions)
@@ -149,6 +165,19 @@ def run_episode(env, policy, case: Case, task: str, max_steps: int, protocol: Pr
     outcome.sim_s, outcome.policy_s, outcome.plan_s = timers.sim.total, timers.policy.total, timers.plan.total
     outcome.wall_s = time.perf_counter() - start
     return instruction, outcome
+
+
+def _after_step(on_step, watch: GoalWatch | None):
+    if on_step is None and watch is None:
+        return None
+
+    def after(env, step, action):
+        if watch is not None:
+            watch(env, step)
+        if on_step is not None:
+            on_step(env)
+
+    return after
 
 
 def _settle_and_instruct(env, policy, case: Case, task: str, protocol: Protocol, timers: Timers, instruct,

@@ -10,18 +10,18 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from bridgelang.core.case import Case
+from bridgelang.core.case import Case, donor_task
 from bridgelang.core.record import EpisodeRecord, versions
 from bridgelang.core.store import RECORDS, append_record
 from bridgelang.envs.libero_env import CAMERAS, LiberoEnv
 from bridgelang.envs.protocol import DEFAULT_SIM, get_protocol
-from bridgelang.envs.suites import get_task
+from bridgelang.envs.suites import get_task, tasks
 from bridgelang.planners import PLANNERS
 from bridgelang.planners.cache import PlanCache
 from bridgelang.policies import POLICIES
 from bridgelang.runner.config import BenchConfig, RunConfig
-from bridgelang.runner.instruct import Instruction, Instructor
-from bridgelang.runner.rollout import Outcome, run_episode
+from bridgelang.runner.instruct import DonorFrame, Instruction, Instructor, first_frame
+from bridgelang.runner.rollout import Outcome, reset_and_settle, run_episode
 from bridgelang.runner.video import VideoRecorder, write_live_video
 
 
@@ -52,6 +52,25 @@ class EnvPool:
             env.close()
 
 
+class DonorFrames:
+    """Mode ``other_plan``'s donor: the case of ``core.case.donor_task`` (same suite, init state
+    and seed), reset and settled in an env of its own as its own episode would be, and the first
+    frame its planner gets there, so the appended plan is the one that case's ``cleaned`` episode
+    is given (the plan cache serves both). The episode's own env is not touched."""
+
+    def __init__(self, envs: EnvPool, protocol, planner_info):
+        self.envs, self.protocol, self.info = envs, protocol, planner_info
+
+    def __call__(self, case: Case) -> DonorFrame:
+        donor = Case(case.suite, donor_task(case.suite, case.task_id, len(tasks(case.suite))), case.init_state,
+                     case.seed, case.mode)
+        task = get_task(donor.suite, donor.task_id)
+        env = self.envs.get(task)
+        reset_and_settle(env, donor.init_state, donor.scene_seed, self.protocol)
+        image, scene = first_frame(env, self.info, task.language)
+        return DonorFrame(donor.task_id, task.language, image, scene)
+
+
 def build_policy(run: RunConfig):
     return POLICIES.build(run.policy, **run.policy_options)
 
@@ -78,6 +97,8 @@ class BenchSession:
         self.envs = EnvPool(cameras, self.protocol.camera_size, self.protocol.env_seed, camera_names,
                             sim=self.run_config.sim)
         self.config_hash = self.run_config.hash
+        self.donors = DonorFrames(EnvPool(self.planner.info.needs_image, self.protocol.camera_size, self.protocol.env_seed,
+                                          sim=self.run_config.sim), self.protocol, self.planner.info)
         # A camera-on policy's episode is filmed as it is played: its frames are rendered anyway, and
         # replaying a model behind a server is not guaranteed to retrace the episode.
         self.live_video = video if video != "none" and self.policy.info.needs_cameras else "none"
@@ -88,10 +109,11 @@ class BenchSession:
         env = self.envs.get(task)
         max_steps = self.protocol.max_steps_for(case.suite)
         instruction, outcome = run_episode(env, self.policy, case, task.language, max_steps, self.protocol,
-                                           Instructor(self.planner, case.mode), on_step=on_step)
+                                           Instructor(self.planner, case.mode, self.donors), on_step=on_step,
+                                           shortcut=task.shortcut_bddl)
         if outcome.status == "error":
             self.envs.discard()
-        return self.record(case, task.language, max_steps, instruction, outcome)
+        return self.record(case, task, max_steps, instruction, outcome)
 
     def run(self, case: Case) -> EpisodeRecord:
         """Play one case and append its record to the run's store (and its video, when filmed live)."""
@@ -102,18 +124,19 @@ class BenchSession:
             write_live_video(self.records_path.parent, record, recorder)
         return record
 
-    def record(self, case: Case, task: str, max_steps: int, instruction: Instruction, outcome: Outcome) -> EpisodeRecord:
+    def record(self, case: Case, task, max_steps: int, instruction: Instruction, outcome: Outcome) -> EpisodeRecord:
         """The episode's record, assembled once: the case, who played it, what it was told, how it ended."""
         info, pinfo = self.policy.info, self.planner.info
         return EpisodeRecord(
             suite=case.suite, task_id=case.task_id, init_state=case.init_state, seed=case.seed, mode=case.mode,
-            run_id=self.run_id, config_hash=self.config_hash, task=task,
+            run_id=self.run_id, config_hash=self.config_hash, task=task.language,
             policy=info.name, policy_kind=info.kind, planner=pinfo.name, planner_kind=pinfo.kind,
             protocol=self.protocol.name, sim=self.run_config.sim, max_steps=max_steps, versions=versions(),
-            **fields_of(instruction), **fields_of(outcome))
+            shortcut_task=task.shortcut_key or None, **fields_of(instruction), **fields_of(outcome))
 
     def close(self) -> None:
         self.envs.close()
+        self.donors.envs.close()
         self.policy.close()
         if isinstance(self.planner, PlanCache):
             self.planner.close()

@@ -8,7 +8,15 @@
 | `full`          | `<task>? <the whole three-part tagged text>.`                          |
 | `random`        | `<task>? <random letters, as long as the cleaned subgoals>.`           |
 | `common_action` | `<task>? <common action words, as long as the cleaned subgoals>.`      |
+| `blank`         | nothing: the empty instruction (what the policy does from the scene)   |
+| `shuffled`      | `<task>? <the cleaned subgoals in a seeded random order>.`             |
+| `other_plan`    | `<task>? <the cleaned subgoals of another task of the suite>.`         |
+| `subgoals_only` | `<cleaned subgoals>.`, without the task sentence                       |
 
+The last four separate one factor each from the paper's six: the scene alone (`blank`), order
+and logic with the words kept (`shuffled`), content with the domain's words and a comparable
+length kept (`other_plan`: the plan the planner made for ``core.case.donor_task``'s case, which
+the caller passes as ``plan`` and ``cleaned``), and the task sentence (`subgoals_only`).
 Controls are seeded from (task, init state, seed), so every run of a case gets the same text.
 """
 
@@ -17,21 +25,27 @@ from __future__ import annotations
 import random
 import string
 
-from bridgelang.core.case import DEFAULT_SEED, MODES
+from bridgelang.core.case import DEFAULT_SEED, MODES, PAPER_MODES
 from bridgelang.core.seeds import derive_seed
 from bridgelang.registry import check_name
+from bridgelang.text.clean import SEPARATOR
 from bridgelang.text.plan import Plan, render
 
-PLAN_MODES = MODES[1:]
+PLANLESS_MODES = ("none", "blank")  # the modes that need no plan
+PLAN_MODES = tuple(m for m in MODES if m not in PLANLESS_MODES)
+MODE_SETS = {"all": MODES, "paper": PAPER_MODES}
 COMMON_ACTIONS = ("take", "place", "put", "move", "pick", "push", "lift", "open", "close", "turn", "grasp", "drop")
 _END = ".?!;,: "
 
 
 def check_modes(spec: str) -> tuple[str, ...]:
-    """Parse ``"a,b"`` or ``"all"`` into mode names, rejecting unknown ones."""
-    names = list(MODES) if spec.strip() == "all" else [m.strip() for m in spec.split(",") if m.strip()]
+    """Parse ``"a,b"``, ``"all"`` (every mode) or ``"paper"`` (the paper's six) into mode
+    names, rejecting unknown ones."""
+    names = []
+    for part in (m.strip() for m in spec.split(",") if m.strip()):
+        names += MODE_SETS.get(part, (part,))
     if not names:
-        raise ValueError(f"no fusion mode given in {spec!r}; available: {', '.join(MODES)}")
+        raise ValueError(f"no fusion mode given in {spec!r}; available: {', '.join(MODES)}, or all, paper")
     return tuple(dict.fromkeys(check_name("fusion mode", m, list(MODES)) for m in names))
 
 
@@ -70,6 +84,18 @@ def common_action_string(length: int, rng: random.Random, avoid: str = "") -> st
     return out
 
 
+def shuffled_clauses(cleaned: str, rng: random.Random) -> str:
+    """The cleaned subgoals in a random order other than their own (where there is one: a single
+    clause, or identical ones, stay as they are)."""
+    clauses = cleaned.split(SEPARATOR)
+    order = list(range(len(clauses)))
+    rng.shuffle(order)
+    out = [clauses[i] for i in order]
+    if out == clauses and len(set(clauses)) > 1:  # the draw kept the order: rotate it by one
+        out = clauses[1:] + clauses[:1]
+    return SEPARATOR.join(out)
+
+
 def fuse(task: str, mode: str, plan: Plan | None = None, cleaned: str | None = None, *, init_state: int = 0,
          seed: int = DEFAULT_SEED) -> str:
     """The instruction for ``mode``. ``cleaned`` is the plan's cleaned subgoals
@@ -78,15 +104,24 @@ def fuse(task: str, mode: str, plan: Plan | None = None, cleaned: str | None = N
     check_name("fusion mode", mode, list(MODES))
     if mode == "none":
         return task
+    if mode == "blank":
+        return ""
     if plan is None or cleaned is None:
-        raise ValueError(f"fusion mode {mode!r} needs a plan and its cleaned subgoals; only 'none' works without one")
-    if mode == "cleaned":
+        raise ValueError(f"fusion mode {mode!r} needs a plan and its cleaned subgoals; only 'none' and 'blank' work "
+                         "without one")
+    if mode in ("cleaned", "other_plan"):
         return template(task, cleaned)
+    if mode == "subgoals_only":
+        if not cleaned.strip(_END):
+            raise ValueError(f"nothing to send for {task!r}: the plan's subgoal text is empty")
+        return cleaned.strip().rstrip(_END) + "."
     if mode == "raw":
         return template(task, plan.subgoal_text())
     if mode == "full":
         return template(task, render(plan))
     rng = control_rng(task, init_state, seed, mode)
+    if mode == "shuffled":
+        return template(task, shuffled_clauses(cleaned, rng))
     if mode == "random":
         return template(task, random_string(len(cleaned), rng))
     return template(task, common_action_string(len(cleaned), rng, avoid=task))
