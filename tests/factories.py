@@ -25,6 +25,8 @@ from bridgelang.envs.protocol import get_protocol
 from bridgelang.planners import PlannerInfo
 from bridgelang.planners.cache import PlanCache
 from bridgelang.planners.result import config_hash, result_from_text
+from bridgelang.policies.learned.dataset import DatasetWriter, Episode
+from bridgelang.policies.learned.features import STATE_DIM, TOKEN_DIM
 from bridgelang.runner.config import RunConfig
 from bridgelang.runner.rollout import run_episode
 from bridgelang.runner.session import fields_of
@@ -75,6 +77,20 @@ def play(env, policy, *, max_steps: int, protocol=None, instruct=None, on_step=N
     instruction, outcome = run_episode(env, policy, rec.case, told, max_steps, protocol or get_protocol("openvla"),
                                        instruct, on_step)
     return dataclasses.replace(rec, **fields_of(instruction), **fields_of(outcome))
+
+
+def write_demo_set(root, n_episodes, task, extra=None, frames=6, *, suite="libero_goal", task_id=0, plan=None):
+    """A stand-in demonstration data set (random states, tokens and actions; no simulator) in the
+    learned-state policy's layout; ``plan`` is recorded as the scene planner's plan of every scene."""
+    writer = DatasetWriter(root)
+    rng = np.random.default_rng(len(str(root)))
+    for e in range(n_episodes):
+        meta = {**({"plan": plan} if plan else {}), **dict(extra or {})}
+        ep = Episode(suite, task_id, task, 100 + e, 0.0, ["plate", "bowl"], np.zeros(5), extra=meta)
+        for _ in range(frames):
+            ep.add(rng.normal(size=STATE_DIM), rng.normal(size=(2, TOKEN_DIM)), rng.uniform(-1, 1, 7), np.zeros(7))
+        writer.write(ep)
+    writer.close({"kind": "test set", "totals": {"kept": n_episodes}})
 
 
 # -- Bridge-CoT ------------------------------------------------------------------------------------

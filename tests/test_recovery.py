@@ -10,9 +10,9 @@ import numpy as np
 from bridgelang.core.case import scene_seed
 from bridgelang.demos.collect import demo_seed
 from bridgelang.demos.recovery import SwitchRule, recovery_seed
-from bridgelang.policies.learned.dataset import DatasetWriter, Episode, read_episodes
-from bridgelang.policies.learned.features import STATE_DIM, TOKEN_DIM
+from bridgelang.policies.learned.dataset import read_episodes
 from bridgelang.policies.scripted.skills import CLOSE_STEPS, MIN_HELD_GAP
+from tests.factories import write_demo_set
 
 OPEN, CLOSE = np.array([0, 0, 0, 0, 0, 0, -1.0]), np.array([0, 0, 0, 0, 0, 0, 1.0])
 
@@ -105,22 +105,11 @@ def test_recovery_seeds_are_their_own_namespace():
     assert len(rec) == 200 and not rec & demo and not rec & cases
 
 
-def _write_set(root, n_episodes, task, extra=None, frames=6):
-    writer = DatasetWriter(root)
-    rng = np.random.default_rng(len(str(root)))
-    for e in range(n_episodes):
-        ep = Episode("libero_goal", 0, task, 100 + e, 0.0, ["plate", "bowl"], np.zeros(5), extra=dict(extra or {}))
-        for _ in range(frames):
-            ep.add(rng.normal(size=STATE_DIM), rng.normal(size=(2, TOKEN_DIM)), rng.uniform(-1, 1, 7), np.zeros(7))
-        writer.write(ep)
-    writer.close({"kind": "test set", "totals": {"kept": n_episodes}})
-
-
 def test_several_sets_read_as_one_with_unique_episodes(tmp_path):
     from bridgelang.policies.learned.train import data_hash, read_sets
 
-    _write_set(tmp_path / "a", 3, "put the bowl on the plate")
-    _write_set(tmp_path / "b", 2, "put the bowl on the plate", {"source": "recovery", "switch_step": 40})
+    write_demo_set(tmp_path / "a", 3, "put the bowl on the plate")
+    write_demo_set(tmp_path / "b", 2, "put the bowl on the plate", {"source": "recovery", "switch_step": 40})
     meta = read_episodes(tmp_path / "b")[1]
     assert (meta["source"], meta["switch_step"]) == ("recovery", 40)  # the takeover is in the episode's meta
     episodes, frames = read_sets([tmp_path / "a", tmp_path / "b"])
@@ -134,8 +123,8 @@ def test_a_warm_start_keeps_the_first_models_statistics_and_records_both_sets(tm
     from bridgelang.policies.learned.model import ModelConfig
     from bridgelang.policies.learned.train import TrainConfig, train
 
-    _write_set(tmp_path / "a", 4, "put the bowl on the plate", frames=20)
-    _write_set(tmp_path / "b", 4, "put the bowl on the plate", {"source": "recovery"}, frames=20)
+    write_demo_set(tmp_path / "a", 4, "put the bowl on the plate", frames=20)
+    write_demo_set(tmp_path / "b", 4, "put the bowl on the plate", {"source": "recovery"}, frames=20)
     small = ModelConfig(d_model=16, layers=1, ff=32, chunk=2)
     first = train(tmp_path / "a", tmp_path / "ck0", small, TrainConfig(epochs=1, batch=16, val_fraction=0.25),
                   log=lambda *_: None)

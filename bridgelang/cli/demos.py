@@ -11,7 +11,8 @@ from bridgelang.demos.collect import CollectConfig, Collection, collect
 from bridgelang.demos.recovery import RecoveryConfig, collect_recovery
 from bridgelang.envs.suites import check_suite
 from bridgelang.policies.learned.checkpoint import DEFAULT, WEIGHTS
-from bridgelang.policies.learned.train import TrainConfig, train
+from bridgelang.policies.learned.features import TEXT_READERS
+from bridgelang.policies.learned.train import INSTRUCTIONS, TrainConfig, train
 
 MAIN = ",".join(MAIN_SUITES)
 
@@ -46,6 +47,12 @@ def add_parsers(sub) -> None:
     p.add_argument("--d-model", type=int, default=128, help="transformer width (default 128; feed-forward 2x)")
     p.add_argument("--layers", type=int, default=3, help="transformer layers (default 3)")
     p.add_argument("--prev-action", action="store_true", help="give the model the action sent last step")
+    p.add_argument("--text-reader", default="pooled", choices=TEXT_READERS,
+                   help="pooled: one sentence vector (the shipped checkpoints); tokens: the encoder's token states "
+                        "read by attention (the token-reader control)")
+    p.add_argument("--instructions", default="bare", choices=INSTRUCTIONS,
+                   help="bare: each demonstration's task sentence; paraphrase-plan: the positive control's "
+                        "(its LIBERO-PRO paraphrase, the scene planner's plan appended on half)")
     p.add_argument("--seed", type=int, default=0, help="initialisation, split and batch order (default 0)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: more spin on small batches)")
     demo_args(p)
@@ -128,8 +135,9 @@ def run_train_policy(args) -> int:
         print(f"using the demonstrations in {', '.join(map(str, roots))} (remove {data} to collect it again)")
     meta = train(roots if len(roots) > 1 else data, out,
                  ModelConfig(chunk=args.chunk, d_model=args.d_model, layers=args.layers, ff=2 * args.d_model,
-                             prev_action=args.prev_action),
-                 TrainConfig(epochs=args.epochs, seed=args.seed, threads=args.threads, batch=args.batch, lr=args.lr),
+                             prev_action=args.prev_action, text_reader=args.text_reader),
+                 TrainConfig(epochs=args.epochs, seed=args.seed, threads=args.threads, batch=args.batch, lr=args.lr,
+                             instructions=args.instructions),
                  init=Path(args.init) if args.init else None)
     size = (out / WEIGHTS).stat().st_size
     print(f"train-policy: data collection {'%.0f s' % collect_s if collect_s is not None else 'skipped (reused)'}, "

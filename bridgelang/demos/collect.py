@@ -31,10 +31,12 @@ from bridgelang.envs import runtime
 from bridgelang.envs.libero_env import LiberoEnv
 from bridgelang.envs.protocol import DEFAULT_SIM, get_protocol
 from bridgelang.envs.suites import get_task, init_states, tasks
+from bridgelang.planners.scene import ScenePlanner
 from bridgelang.policies.learned.dataset import MAX_TOKENS, DatasetWriter, Episode
 from bridgelang.policies.learned.features import Layout, state_features, token_features
 from bridgelang.policies.scripted.policy import ScriptedPolicy
 from bridgelang.runner.rollout import play_steps, settle
+from bridgelang.text.clean import clean_plan
 
 
 def demo_seed(suite: str, task_id: int, k: int, seed: int) -> int:
@@ -183,7 +185,8 @@ def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Epi
 
     def play(env, task, protocol, k, seed, initial, layout):
         noisy = is_noisy(k, cfg.noisy_fraction)
-        ep = Episode(suite, task_id, task.language, seed, cfg.noise if noisy else 0.0, layout.names, initial)
+        ep = Episode(suite, task_id, task.language, seed, cfg.noise if noisy else 0.0, layout.names, initial,
+                     extra={"plan": scene_plan(env.scene, task.language)})
         policy = ScriptedPolicy()
         policy.reset(task.language, seed, suite=suite)
         rng = np.random.default_rng(seed)
@@ -206,6 +209,14 @@ def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Epi
     counts = DemoCounts(played_noisy=sum(is_noisy(k, cfg.noisy_fraction) for k in range(cfg.scenes)))
     kept = play_sampled_scenes(suite, task_id, seeds, play, counts, protocol_name=cfg.protocol, sim=cfg.sim)
     return kept, counts
+
+
+def scene_plan(scene, task: str) -> str | None:
+    """The cleaned subgoals the scene planner writes for this settled scene (what a ``cleaned``
+    episode of it would append), kept with the demonstration for training on plans; None where it
+    makes none."""
+    result = ScenePlanner().plan(None, task, scene)
+    return clean_plan(result.plan) if result.plan is not None else None
 
 
 def is_noisy(k: int, fraction: float) -> bool:

@@ -40,3 +40,17 @@ def minilm_embedder():
         return torch.nn.functional.normalize(pooled, dim=-1).tolist()
 
     return embed
+
+
+def minilm_token_states():
+    """A function: one string -> its (tokens, 384) float32 array of the encoder's last hidden
+    states, [CLS] and [SEP] included: what a policy that reads the words, not one pooled vector,
+    attends over. One text at a time, so no padding ever shifts a state."""
+    torch, tokenizer, model = _load()
+
+    def states(text: str):
+        batch = tokenizer([text], truncation=True, max_length=128, return_tensors="pt")
+        with torch.no_grad():
+            return model(**batch).last_hidden_state[0].numpy().astype("float32")
+
+    return states

@@ -13,7 +13,9 @@ from pathlib import Path
 
 DEFAULT = Path(__file__).resolve().parent / "checkpoint"
 # the shipped checkpoints by name (``--policy-option checkpoint=recovery``); any other value is a path
-NAMED = {"shipped": DEFAULT, "recovery": DEFAULT.parent / "checkpoint-recovery"}
+NAMED = {"shipped": DEFAULT, "recovery": DEFAULT.parent / "checkpoint-recovery",
+         # the positive controls of the language instrument (docs/learned-state.md)
+         "token-reader": DEFAULT.parent / "checkpoint-token-reader", "plan-trained": DEFAULT.parent / "checkpoint-plan-trained"}
 WEIGHTS, META = "model.pt", "checkpoint.json"
 
 

@@ -66,7 +66,7 @@ class LearnedStatePolicy:
         self._queue: list = []
         self._net = self._meta = None
         self._encoder = None
-        self._text = self._layout = self._names = None
+        self._text = self._text_mask = self._layout = self._names = None
         self._instruction = ""
 
     def health(self) -> None:
@@ -91,7 +91,11 @@ class LearnedStatePolicy:
     def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
         self._load()
         self._instruction = instruction
-        self._text = self._encoder([instruction])  # exactly as given: the plan fused in, or not
+        # exactly as given: the plan fused in, or not; pooled, or as token states for the "tokens" reader
+        if self._net.cfg.text_reader == "tokens":
+            self._text, self._text_mask = self._encoder.tokens([instruction])
+        else:
+            self._text, self._text_mask = self._encoder([instruction]), None
         self._layout, self._past, self._queue = None, [], []
         self._prev = np.array([0, 0, 0, 0, 0, 0, -1.0], dtype=np.float32)  # the settle action came last
 
@@ -131,8 +135,9 @@ class LearnedStatePolicy:
             raw_state = np.concatenate([raw_state, self._prev])
         state = ((raw_state - st["state_mean"]) / st["state_std"])[None]
         with torch.no_grad():
+            text_mask = torch.from_numpy(self._text_mask) if self._text_mask is not None else None
             return self._net(torch.from_numpy(self._text), torch.from_numpy(state.astype(np.float32)),
-                             torch.from_numpy(names), torch.from_numpy(tokens), torch.from_numpy(mask))[0].numpy()
+                             torch.from_numpy(names), torch.from_numpy(tokens), torch.from_numpy(mask), text_mask)[0].numpy()
 
     def _blend(self, chunk: np.ndarray) -> np.ndarray:
         self._past = [c[1:] for c in self._past if len(c) > 1] + [chunk]  # each past chunk, advanced a step
