@@ -75,6 +75,8 @@ def test_a_spelled_out_default_hashes_as_the_omitted_one_and_a_change_does_not()
         RunConfig(policy="learned-state").hash
     assert RunConfig(policy="learned-state", policy_options={"replan": "3"}).hash != RunConfig(policy="learned-state").hash
     assert RunConfig(planner_options={"neighbours": "2"}).hash == RunConfig().hash
+    assert RunConfig(policy="learned-state", policy_options={"checkpoint": "shipped"}).hash == \
+        RunConfig(policy="learned-state").hash  # the default checkpoint's name is the default
     filled = RunConfig(policy="learned-state").as_record()["policy_options"]
     assert filled == {"checkpoint": "", "threads": 1, "ensemble": 0.0, "replan": 6}  # recorded with defaults filled in
 

@@ -47,6 +47,8 @@ class LearnedStateOptions:
     replan: int = option(6, help="actions of a chunk played before predicting again")
 
     def __post_init__(self):
+        if self.checkpoint == "shipped":  # a name for the default: one configuration, one hash
+            object.__setattr__(self, "checkpoint", "")
         if self.ensemble < 0:
             raise ValueError(f"ensemble must be >= 0, got {self.ensemble}")
         if self.replan < 1:
