@@ -1,0 +1,84 @@
+"""The language table as a report: markdown and one self-contained HTML file, figures only.
+
+``bridgelang language report``: per policy label, every arm against ``none`` (pooled over the
+main suites, then per suite), the contrasts that say why, the probe's following and shortcut
+rates and the null-flip floor, each from the committed language runs (``analysis.language``).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from pathlib import Path
+
+from bridgelang.analysis import language as lang
+from bridgelang.analysis.pairs import Paired
+from bridgelang.analysis.report import CSS, Table
+from bridgelang.analysis.stats import Rate
+
+ARM_HEADERS = ["policy", "arm", "scope", "pairs", "none", "arm rate", "fixes", "breaks", "McNemar p (exact, two-sided)"]
+
+
+def _label(head: dict) -> str:
+    control = ", positive control" if head["positive_control"] else ""
+    return f"{head['label']} ({head['policy_kind']}{control})"
+
+
+def _rate(rate: Rate) -> str:
+    return rate.percent() if rate.trials else "-"
+
+
+def _arm_cells(paired: Paired) -> list:
+    return [paired.n, _rate(paired.reference_rate), _rate(paired.other_rate), paired.fixes, paired.breaks,
+            f"{paired.p_value:.3g}"]
+
+
+def tables(runs: dict) -> list[Table]:
+    arms, by_suite, contrasts, probes = [], [], [], []
+    for label, (head, records) in sorted(runs.items()):
+        name = _label(head)
+        for row in lang.arm_rows(records):
+            (arms if row.scope == "pooled" else by_suite).append([name, row.a, row.scope, *_arm_cells(row.paired)])
+        for row in lang.contrast_rows(records):
+            if row.scope == "pooled":
+                p = row.paired
+                contrasts.append([name, row.name, f"{row.a} vs {row.b}", p.n, _rate(p.other_rate), _rate(p.reference_rate),
+                                  p.fixes, p.breaks, f"{p.p_value:.3g}"])
+        found, floor = lang.probe(records), lang.null_flips(records)
+        probes.append([name, _rate(found.following) if found else "not measured",
+                       _rate(found.shortcut) if found else "not measured", ", ".join(found.suites) if found else "-",
+                       floor.text() if floor else "not measured"])
+    what = "; ".join(f"{n}: {a} against {b} ({why})" for n, a, b, why in lang.CONTRASTS)
+    return [
+        Table("L1", "Every arm against none on identical cases, the main suites pooled", ARM_HEADERS, arms,
+              "fixes: failed under none, succeeded under the arm; breaks: the reverse. Rates: rate [95% Wilson] n."),
+        Table("L2", "Contrasts: what moved the rate", ["policy", "contrast", "pair", "pairs", "first arm", "second arm",
+                                                         "first only", "second only", "McNemar p (exact, two-sided)"],
+              contrasts, f"first only: succeeded under the first arm, failed under the second. {what}."),
+        Table("L3", "The language-following probe and the noise floor",
+              ["policy", "following (instructed goal reached)", "shortcut (the scene's own task's goal reached)",
+               "probe suites", "null flips (none, another seed)"], probes,
+              "Probe: scenes made for another task (libero_goal_other_task, the *_task suites), mode none; the "
+              "evaluator checks both goals at every step, the policy reads neither."),
+        Table("L4", "Every arm against none, per suite", ARM_HEADERS, by_suite),
+    ]
+
+
+def write_language_report(runs_dir: Path = lang.RUNS_DIR, out: Path = Path("baselines/reports/language")) -> tuple[Path, Path]:
+    """``out.md`` and ``out.html`` from the language runs."""
+    runs = lang.read_language_runs(runs_dir)
+    tabs = [t for t in tables(runs) if t.rows]
+    sources = {label: [{k: s.get(k) for k in ("run_id", "commit", "config_hash", "episodes")} for s in head["sources"]]
+               for label, (head, _) in runs.items()}
+    block = json.dumps(sources, indent=2)
+    title = "bridgelang language table: " + ", ".join(sorted(runs))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    md = "\n\n".join([f"# {title}", *(t.markdown() for t in tabs), "### Runs", "```json\n" + block + "\n```"]) + "\n"
+    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{CSS}</style>"
+            f"</head><body><h1>{html.escape(title)}</h1>{''.join(t.html() for t in tabs)}"
+            f"<section id='runs'><h3>Runs</h3><pre>{html.escape(block)}</pre></section></body></html>\n")
+    md_path, html_path = out.with_suffix(".md"), out.with_suffix(".html")
+    md_path.write_text(md)
+    html_path.write_text(page)
+    return md_path, html_path

@@ -1,0 +1,69 @@
+"""The language table from language runs: arms, contrasts, the probe, the noise floor, the summary."""
+
+import json
+
+import pytest
+
+from bridgelang.analysis import language as lang
+from bridgelang.analysis.language_report import write_language_report
+from bridgelang.core.store import append_record
+from bridgelang.runner.config import RunConfig
+from tests.factories import record
+
+
+def _run(root, run_id, rows):
+    """A bench-like run directory of one configuration with the given (suite, task, init, seed, mode, success[, shortcut])."""
+    rc = RunConfig(policy="learned-state")
+    (root / run_id).mkdir(parents=True)
+    (root / run_id / "run.json").write_text(json.dumps({"run_id": run_id, "commit": "abc1234", "config_hash": rc.hash,
+                                                        "run_config": rc.as_record()}))
+    for suite, task, init, seed, mode, ok, *short in rows:
+        append_record(root / run_id / "episodes.jsonl", record(
+            run_id=run_id, suite=suite, task_id=task, init_state=init, seed=seed, mode=mode, success=ok,
+            policy="learned-state", policy_kind="learned (privileged state, not vision)", planner="scene",
+            planner_kind="oracle-perception", config_hash=rc.hash,
+            shortcut_task=short[0] if short else None, shortcut_step=short[1] if short else None))
+    return root / run_id
+
+
+def _runs(tmp_path):
+    # 10 cases of libero_goal: none succeeds on 0-5; cleaned on 0-3 and 8 (1 fix, 2 breaks);
+    # other_plan on 0-1 (4 breaks against cleaned's 0-3, and 8); the none replay under seed 8 flips case 5
+    arms = [("libero_goal", t, 0, 7, "none", t < 6) for t in range(10)]
+    arms += [("libero_goal", t, 0, 7, "cleaned", t < 4 or t == 8) for t in range(10)]
+    arms += [("libero_goal", t, 0, 7, "other_plan", t < 2) for t in range(10)]
+    replay = [("libero_goal", t, 0, 8, "none", t < 5) for t in range(10)]
+    probe = [("libero_goal_other_task", t, 0, 7, "none", t < 3, f"libero_goal-t{t:02d}", 50 if t >= 6 else None)
+             for t in range(10)]
+    return [_run(tmp_path, "arms", arms), _run(tmp_path, "replay", replay), _run(tmp_path, "probe", probe)]
+
+
+def test_the_summary_counts_what_the_runs_hold(tmp_path):
+    path = lang.record_runs(_runs(tmp_path), "learned-state", positive_control=False, out_dir=tmp_path / "runs")
+    head, records = lang.read_language_runs(tmp_path / "runs")["learned-state"]
+    assert head["config_hash"] == RunConfig(policy="learned-state").hash and len(records) == 50
+    s = lang.summary(lang.read_language_runs(tmp_path / "runs"))
+    entry = s["policies"]["learned-state"]
+    assert entry["none"] == {"n": 10, "rate": 0.6}
+    assert entry["arms"]["cleaned"] == {"pairs": 10, "rate": 0.5, "reference_rate": 0.6, "fixes": 1, "breaks": 2, "p": 1.0}
+    content = entry["contrasts"]["content"]
+    assert (content["a"], content["b"], content["fixes"], content["breaks"]) == ("cleaned", "other_plan", 3, 0)
+    assert entry["following"]["rate"] == 0.3 and entry["shortcut"]["successes"] == 4 and entry["shortcut"]["n"] == 10
+    assert s["null_flips"]["learned-state"] == {"flips": 1, "pairs": 10, "seeds": [[7], [8]]}
+    assert s["config_hashes"] == [head["config_hash"]] and s["commit"] == "abc1234"
+    assert json.loads(path.read_text())["episodes"][0]["suite"] == "libero_goal"
+    written = lang.write_summary(tmp_path / "runs", tmp_path / "summary.json")
+    assert json.loads(written.read_text()) == json.loads(json.dumps(s))  # the file is the figures, nothing else
+    md, page = write_language_report(tmp_path / "runs", tmp_path / "language")
+    text = md.read_text()
+    assert "learned-state (learned (privileged state, not vision))" in text and "cleaned vs other_plan" in text
+    assert "1/10 (10.0%)" in text and "<table>" in page.read_text()
+
+
+def test_one_label_is_one_configuration(tmp_path):
+    runs = _runs(tmp_path)
+    other = RunConfig(policy="learned-state", policy_options={"replan": "3"})
+    meta = json.loads((runs[1] / "run.json").read_text())
+    (runs[1] / "run.json").write_text(json.dumps({**meta, "config_hash": other.hash}))
+    with pytest.raises(lang.LanguageError, match="must share a config hash"):
+        lang.record_runs(runs, "x", positive_control=False, out_dir=tmp_path / "runs")
