@@ -67,3 +67,13 @@ def test_one_label_is_one_configuration(tmp_path):
     (runs[1] / "run.json").write_text(json.dumps({**meta, "config_hash": other.hash}))
     with pytest.raises(lang.LanguageError, match="must share a config hash"):
         lang.record_runs(runs, "x", positive_control=False, out_dir=tmp_path / "runs")
+
+
+def test_a_runs_report_shows_its_contrasts_and_its_probe(tmp_path):
+    from bridgelang.analysis.report import write_report
+
+    runs = _runs(tmp_path)
+    md, _ = write_report([runs[0], runs[2]], tmp_path / "report")
+    text = md.read_text()
+    assert "### C. Contrasts: what moved the rate" in text and "cleaned vs other_plan" in text
+    assert "### L. The language-following probe" in text and "libero_goal_other_task" in text

@@ -20,6 +20,7 @@ from pathlib import Path
 from tabulate import tabulate
 
 from bridgelang.analysis import baselines as bl
+from bridgelang.analysis import language as lang
 from bridgelang.analysis import report_plots, summary
 from bridgelang.analysis.executability import executability_rows
 from bridgelang.analysis.failure_modes import (
@@ -208,6 +209,30 @@ def per_task_table(records: list) -> Table:
     return Table("P", "Per task", ["suite", "task", *modes, "instruction"], rows)
 
 
+def contrast_table(records: list) -> Table | None:
+    """The language instrument's contrasts, where the run played both arms of one."""
+    rows = [[c.name, f"{c.a} vs {c.b}", c.scope, c.paired.n, c.paired.other_rate.percent(), c.paired.reference_rate.percent(),
+             c.paired.fixes, c.paired.breaks, f"{c.paired.p_value:.3g}"] for c in lang.contrast_rows(records)]
+    if not rows:
+        return None
+    return Table("C", "Contrasts: what moved the rate", ["contrast", "pair", "scope", "pairs", "first arm", "second arm",
+                                                          "first only", "second only", "McNemar p (exact, two-sided)"],
+                 rows, "; ".join(f"{n}: {a} against {b} ({why})" for n, a, b, why in lang.CONTRASTS))
+
+
+def probe_table(records: list) -> Table | None:
+    """Following and shortcut on the probe suites (a scene made for another task)."""
+    found = lang.probe(records)
+    if found is None:
+        return None
+    rows = [[suite, found_rate.following.percent(), found_rate.shortcut.percent()]
+            for suite in found.suites for found_rate in [lang.probe([r for r in records if r.suite == suite])]]
+    rows.append(["all probe suites", found.following.percent(), found.shortcut.percent()])
+    return Table("L", "The language-following probe", ["suite", "following (instructed goal reached)",
+                                                        "shortcut (the scene's own task's goal reached)"], rows,
+                 "The evaluator checks both BDDL goals after every step; the policy reads neither.")
+
+
 def gate_lines(run_dir: Path) -> list[str] | None:
     path = run_dir / "gate.json"
     return json.loads(path.read_text())["lines"] if path.exists() else None
@@ -223,7 +248,8 @@ def build_tables(records: list, published: dict) -> list[Table]:
     if len(planners) > 1:
         tables.append(paper_table("T4", records, published, planners))
     tables += [asymmetry_table(records, {row.suite: row for row in floor}, published), null_table(floor) if floor else None,
-               executability_table(records), failure_table(records), per_task_table(records)]
+               contrast_table(records), probe_table(records), executability_table(records), failure_table(records),
+               per_task_table(records)]
     return [t for t in tables if t is not None]
 
 
