@@ -62,7 +62,9 @@ def pytest_addoption(parser):
                 help="policy option, repeatable, e.g. disabled_skills=push (scripted: plants a regression)")
     g.addoption("--plan-cache", default="reports/plan_cache.sqlite",
                 help="SQLite plan cache shared by runs (default: reports/plan_cache.sqlite); 'off' disables it")
-    g.addoption("--modes", default="none,cleaned", help="fusion modes, comma-separated, or 'all' (default: none,cleaned)")
+    g.addoption("--modes", default="none,cleaned",
+                help="fusion modes, comma-separated; 'paper' (the paper's six) and 'all' (the ten) name sets "
+                     "(default: none,cleaned)")
     g.addoption("--episodes", type=int, default=DEFAULT_EPISODES, help="init states 0..N-1 (default 5)")
     g.addoption("--init-states", default="", help="explicit init states, e.g. 0,3,7 (overrides --episodes)")
     g.addoption("--seeds", default=str(DEFAULT_SEED), help="seeds, e.g. 7,8,9 (default 7)")
