@@ -11,8 +11,8 @@ import pytest
 from bridgelang.analysis.executability import executability_rows
 from bridgelang.analysis.report import executability_table
 from bridgelang.envs.snapshot import load_snapshot
+from bridgelang.grounding.executable import plan_executability
 from bridgelang.planners.scene import ScenePlanner
-from bridgelang.runner.executable import plan_executability
 from bridgelang.runner.instruct import Instructor, executability
 from bridgelang.text.clean import clean_plan
 from tests.factories import record

@@ -1,7 +1,7 @@
 """Plan executability against outcomes: do the plans a reference executor cannot ground fix less
 and break more?
 
-Each planned episode records ``plan_executable`` (``runner.executable``): the share of its
+Each planned episode records ``plan_executable`` (``grounding.executable``): the share of its
 cleaned clauses the shared grammar grounds in the first frame. Here every mode's pairs with
 ``none`` are split by it, fully grounded plans apart from the rest, and counted as fixes and
 breaks, over all suites together.

@@ -111,7 +111,7 @@ class EpisodeRecord:
     plan_cached: bool | None = None
     plan_error: str | None = None
     plan_fallback: bool = False  # the plan was unusable: the policy got the task alone
-    plan_executable: float | None = None  # cleaned clauses the grammar grounds in the first frame (runner.executable)
+    plan_executable: float | None = None  # cleaned clauses the grammar grounds in the first frame (grounding.executable)
     plan_unexecutable: list = field(default_factory=list)  # why each other clause does not ground
     plan_task_id: int | None = None  # the task the plan was made for: another task of the suite in mode other_plan
     # features of the trajectory's tail for the failure-mode labels (analysis.failure_modes)

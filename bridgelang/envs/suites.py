@@ -20,6 +20,9 @@ here from libero_goal, whose ten tasks share one scene (their BDDL files differ 
 the instruction and the objects of interest): its task N plays task N's scene and init states
 with the instruction and goal of task ``core.case.donor_task("libero_goal", N)``, and its
 shortcut is task N.
+
+``<suite>_para`` (for the four main suites) is also made here: the suite's tasks with their
+instructions reworded by ``envs.paraphrase`` (seed 0), everything else the suite's own.
 """
 
 from __future__ import annotations
@@ -33,10 +36,13 @@ import re
 from dataclasses import dataclass
 
 from bridgelang.core.case import MAIN_SUITES, donor_task, suite_order
+from bridgelang.envs.paraphrase import paraphrase
 from bridgelang.registry import check_name
 
 ORIGINAL_SUITES = MAIN_SUITES + ("libero_90",)
 OTHER_TASK_SUITES = {"libero_goal_other_task": "libero_goal"}  # made here: a suite's scenes, another task's goal
+PARAPHRASE_SUITES = {f"{s}_para": s for s in MAIN_SUITES}  # made here: a suite's tasks, reworded (envs.paraphrase)
+MADE_SUITES = {**OTHER_TASK_SUITES, **PARAPHRASE_SUITES}  # suites made here, and the suite each is made from
 N_INIT_STATES = 50
 _LANGUAGE = re.compile(r"\(:language\s+(.*?)\)\s*$", re.M | re.S)
 
@@ -49,7 +55,7 @@ class TaskSpec:
     language: str  # the instruction
     bddl_path: str
     init_states_path: str
-    language_source: str = "benchmark"  # "benchmark" (LIBERO's table) or "bddl"
+    language_source: str = "benchmark"  # "benchmark" (LIBERO's table), "bddl" or "paraphrase" (envs.paraphrase)
     shortcut_key: str = ""  # the task the scene was made for, when it is another one (the probe's shortcut)
     shortcut_bddl: str = ""  # its BDDL file, whose goal the evaluator checks beside this task's
 
@@ -75,7 +81,7 @@ def _benchmark(suite: str):
 def available_suites() -> tuple[str, ...]:
     """Suites whose every task has its BDDL file, init states and object models installed, in the
     paper's order."""
-    return tuple(suite_order([*(s for s in _benchmark_dict() if _complete(s)), *OTHER_TASK_SUITES]))
+    return tuple(suite_order([*(s for s in _benchmark_dict() if _complete(s)), *MADE_SUITES]))
 
 
 def _complete(suite: str) -> bool:
@@ -121,7 +127,7 @@ def _asset_loads(category: str) -> bool:
 
 
 def check_suite(suite: str) -> str:
-    if suite in ORIGINAL_SUITES or suite in OTHER_TASK_SUITES:  # known without reading LIBERO's tables
+    if suite in ORIGINAL_SUITES or suite in MADE_SUITES:  # known without reading LIBERO's tables
         return suite
     return check_name("suite", suite, list(available_suites()))
 
@@ -146,6 +152,9 @@ def bddl_language(path: str) -> str | None:
 def tasks(suite: str) -> tuple[TaskSpec, ...]:
     if check_suite(suite) in OTHER_TASK_SUITES:
         return _other_task_suite(suite)
+    if suite in PARAPHRASE_SUITES:
+        return tuple(dataclasses.replace(t, suite=suite, language=paraphrase(t.language, t.suite, t.task_id),
+                                         language_source="paraphrase") for t in tasks(PARAPHRASE_SUITES[suite]))
     bench = _benchmark(suite)
     out = []
     for i in range(bench.n_tasks):
@@ -186,8 +195,8 @@ def get_task(suite: str, task_id: int) -> TaskSpec:
 def init_states(suite: str, task_id: int):
     """The task's fixed initial MuJoCo states, shape (n, state size): 50 in LIBERO's own suites,
     10 in some LIBERO-PRO ones; a made suite's are those of the scene it plays."""
-    if check_suite(suite) in OTHER_TASK_SUITES:
-        return init_states(OTHER_TASK_SUITES[suite], task_id)
+    if check_suite(suite) in MADE_SUITES:
+        return init_states(MADE_SUITES[suite], task_id)
     return _benchmark(suite).get_task_init_states(task_id)
 
 

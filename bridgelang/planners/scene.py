@@ -20,12 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bridgelang.grounding.executable import plan_executability
 from bridgelang.grounding.phrases import GroundingError, candidates, split_conjunction
 from bridgelang.grounding.places import owned_region
 from bridgelang.options import coerce, option
 from bridgelang.planners import PlannerInfo
 from bridgelang.planners.result import PlanResult, config_hash, error_result, timed_plan
-from bridgelang.text.grammar import Skill, compile_instruction, noun_phrase
+from bridgelang.planners.translate import ground_phrase, read_request, split_qualifier, well_formed
+from bridgelang.text.clean import SEPARATOR
+from bridgelang.text.grammar import LanguageError, Skill, compile_instruction, noun_phrase
 
 COLOURS = ("black", "white", "red", "yellow", "green", "blue", "orange", "brown", "grey", "gray",
            "pink", "purple", "silver", "wooden", "chocolate")
@@ -123,9 +126,48 @@ def relation_items(scene, neighbours: int = NEIGHBOURS) -> list[str]:
 def subgoals_for(task: str, scene=None) -> list[str]:
     """The instruction as numbered subgoal texts, "it" resolved to what it stands for. With the
     scene, "place soup and sauce in basket" becomes one placement per object there, and a place
-    named without its owner ("back compartment") gets it."""
+    named without its owner ("back compartment") gets it. An instruction the grammar cannot
+    compile, or whose plan would not ground in the scene, is translated first
+    (``planners.translate``): its request read, its noun phrases grounded here."""
+    try:
+        skills = compile_instruction(task)
+        out = _subgoals(skills, scene, task)
+        if scene is None or (well_formed(skills) and _grounds(out, scene)):
+            return out
+    except (LanguageError, ValueError):
+        if scene is None:
+            raise
+    return _subgoals(translated_skills(task, scene), scene, task)
+
+
+def _grounds(subgoals: list[str], scene) -> bool:
+    """Whether every subgoal grounds in the scene; a scene that cannot say where things are (a
+    stand-in with boxes only) leaves the plan as compiled."""
+    try:
+        return plan_executability(SEPARATOR.join(subgoals), scene).fraction == 1.0
+    except (AttributeError, KeyError):
+        return True
+
+
+def translated_skills(task: str, scene) -> list[Skill]:
+    """``task``'s skills with every noun phrase grounded in ``scene`` (``planners.translate``)."""
+    reading = read_request(task)
+    skills = compile_instruction(reading.request)
+    qualifier = split_qualifier(reading.qualifier) if reading.qualifier else None
+    out = []
+    for s in skills:
+        q = s.qualifier
+        if qualifier and q is None and s.obj not in (None, "it"):
+            q, qualifier = qualifier, None
+        out.append(Skill(s.verb, obj=ground_phrase(s.obj, scene), relation=s.relation,
+                         target=ground_phrase(s.target, scene),
+                         qualifier=(q[0], ground_phrase(q[1], scene)) if q else None))
+    return out
+
+
+def _subgoals(skills, scene, task: str) -> list[str]:
     out, last, target = [], None, None
-    for s in _in_scene(compile_instruction(task), scene):
+    for s in _in_scene(skills, scene):
         obj = s.obj if s.obj not in (None, "it") else (last if s.verb in ("pick", "place", "push") else target)
         if obj is None:
             raise ValueError(f"'it' refers to nothing in {task!r}")

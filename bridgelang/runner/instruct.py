@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from bridgelang.core.case import Case
-from bridgelang.runner.executable import plan_executability
+from bridgelang.grounding.executable import plan_executability
 from bridgelang.text.clean import clean_plan
 from bridgelang.text.fuse import PLANLESS_MODES, fuse
 

@@ -47,8 +47,12 @@ class Skill:
 
 
 def split_instruction(text: str) -> tuple[str, str | None]:
-    """``"task? plan."`` -> ("task", "plan"); no ``?`` -> (text, None)."""
-    task, sep, plan = text.partition("?")
+    """``"task? plan."`` -> ("task", "plan"); no ``?`` -> (text, None). The plan is what follows
+    the last ``?``: the fusion template appends it there, and a task worded as a question ("Would
+    you mind ...? Thanks.") keeps its own."""
+    task, sep, plan = text.rpartition("?")
+    if not sep:
+        return text.strip(), None
     plan = plan.strip().rstrip(".").strip()
     return task.strip(), (plan if sep and plan else None)
 
