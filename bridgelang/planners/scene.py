@@ -61,7 +61,7 @@ class ScenePlanner:
     def __init__(self, **options):
         self.options = coerce(SceneOptions, options, "planner 'scene'")
         self.neighbours = self.options.neighbours
-        self.config_hash = config_hash({"planner": "scene", "version": 1, "neighbours": self.neighbours})
+        self.config_hash = config_hash({"planner": "scene", "version": 2, "neighbours": self.neighbours})  # 2: translates
 
     def plan(self, image, task: str, scene=None) -> PlanResult:
         ids = dict(planner_id=self.info.name, config_hash=self.config_hash)
