@@ -4,6 +4,11 @@ Runs before numpy or MuJoCo are imported: one BLAS/OpenMP/llvmpipe thread per pr
 unpinned workers on two cores run slower than one) and headless EGL rendering.
 """
 
+import os
+from pathlib import Path
+
+import pytest
+
 from bridgelang.envs import runtime
 
 runtime.pin_threads()
@@ -13,15 +18,38 @@ OPT_IN = {"weights": "needs real model weights", "gpu": "needs a GPU",
           "slow": "plays every LIBERO-PRO perturbation suite (minutes)"}
 
 
+THIRD_PARTY_ENV = "BRIDGELANG_THIRD_PARTY"
+
+
 def pytest_addoption(parser):
     for marker, why in OPT_IN.items():
         parser.addoption(f"--run-{marker}", action="store_true", help=f"run tests marked {marker} ({why})")
+    parser.addoption("--third-party", default=None, metavar="DIR",
+                     help=f"other projects' own code (openpi/, openvla/) for the tests marked third_party "
+                          f"(default: ${THIRD_PARTY_ENV}; .ci/run sets it)")
+
+
+def third_party_dir(config):
+    return config.getoption("--third-party") or os.environ.get(THIRD_PARTY_ENV) or None
 
 
 def pytest_collection_modifyitems(config, items):
-    import pytest
-
     for item in items:
         for marker, why in OPT_IN.items():
             if marker in item.keywords and not config.getoption(f"--run-{marker}"):
                 item.add_marker(pytest.mark.skip(reason=f"{why}: opt in with --run-{marker}"))
+        if "third_party" in item.keywords and not third_party_dir(config):
+            item.add_marker(pytest.mark.skip(reason=f"needs other projects' own code: --third-party DIR or ${THIRD_PARTY_ENV}"))
+
+
+def pytest_configure(config):
+    where = third_party_dir(config)
+    if where and not Path(where).is_dir():
+        raise SystemExit(f"--third-party / ${THIRD_PARTY_ENV} is {where!r}, which is not a folder")
+
+
+
+@pytest.fixture(scope="session")
+def third_party(request) -> Path:
+    """The folder of other projects' unmodified code (``openpi/``, ``openvla/``)."""
+    return Path(third_party_dir(request.config)).resolve()
