@@ -39,7 +39,8 @@ def pytest_collection_modifyitems(config, items):
             if marker in item.keywords and not config.getoption(f"--run-{marker}"):
                 item.add_marker(pytest.mark.skip(reason=f"{why}: opt in with --run-{marker}"))
         if "third_party" in item.keywords and not third_party_dir(config):
-            item.add_marker(pytest.mark.skip(reason=f"needs other projects' own code: --third-party DIR or ${THIRD_PARTY_ENV}"))
+            why = f"needs other projects' own code: --third-party DIR or ${THIRD_PARTY_ENV}"
+            item.add_marker(pytest.mark.skip(reason=why))
 
 
 def pytest_configure(config):

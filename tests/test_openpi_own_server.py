@@ -92,7 +92,8 @@ def test_a_dropped_connection_is_retried_then_an_episode_error(third_party):
         policy.close()
         assert proc.wait(timeout=10) == 3
     assert episode.status == "error" and episode.steps == 5
-    assert re.search(r"failed after 2 attempts: .*(ConnectionClosed|Connection refused|Errno)", episode.error), episode.error
+    dropped = r"failed after 2 attempts: .*(ConnectionClosed|Connection refused|Errno)"
+    assert re.search(dropped, episode.error), episode.error
 
 
 # ---- with the simulator ------------------------------------------------------------------------
