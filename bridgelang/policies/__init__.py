@@ -102,3 +102,4 @@ POLICIES.register("standin-image", "bridgelang.policies.standin:StandinImagePoli
 POLICIES.register("openvla", "bridgelang.policies.openvla.client:OpenVLAClient")
 POLICIES.register("openvla-local", "bridgelang.policies.openvla.local:OpenVLALocal")
 POLICIES.register("openpi", "bridgelang.policies.openpi.client:OpenPIClient")
+POLICIES.register("vla-eval", "bridgelang.policies.vla_eval.client:VlaEvalClient")

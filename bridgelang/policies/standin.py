@@ -1,7 +1,7 @@
 """``standin-image``: a deterministic image-and-text-to-action function, labelled stand-in.
 
 It is not a VLA and is never reported as one (``PolicyInfo.kind = "stand-in"``). It exists so
-that every real client (``openvla`` over ``/act``, ``openpi`` over websocket) is tested against
+that every real client (``openvla`` over ``/act``, ``openpi`` and ``vla-eval`` over websocket) is tested against
 a real loopback server that computes something from exactly what it was sent: every number it
 answers depends on the image's orientation (top against bottom, left against right), on its
 colours, on the instruction as the OpenVLA server prompts it (lower-cased), on the ``unnorm_key``
@@ -86,6 +86,25 @@ def openpi_model_chunk(obs: dict) -> dict:
     steps = np.arange(CHUNK)[:, None] * 0.01
     chunk = np.clip(base[None, :] * 0.5 + steps, -0.3, 0.3)
     return {"actions": np.concatenate([chunk, np.full((CHUNK, 1), gripper)], axis=1)}
+
+
+def vla_eval_model_chunk(obs: dict) -> np.ndarray:
+    """What the stand-in behind a vla-eval model server answers: a ``(CHUNK, 7)`` chunk in the
+    env's action space from what vla-eval's LIBERO adapter sends (``images`` with ``agentview``
+    and, when asked for, ``wrist``; ``states`` when asked for; ``task_description``). Its gripper
+    is a number in (-1, 1), not a sign, so the benchmark side's binarisation is seen."""
+    images = obs["images"]
+    f, text = _image_features(images["agentview"]), _text_value(str(obs["task_description"]))
+    fw = _image_features(images["wrist"]) if "wrist" in images else np.zeros(5)
+    state = np.asarray(obs["states"], dtype=np.float64) if "states" in obs else np.zeros(8)
+    if state.shape != (8,):
+        raise ValueError(f"expected the 8-D LIBERO state, got shape {state.shape}")
+    base = np.array([f[0] + fw[2], f[1] + fw[0], 0.2 * text - 0.5 * (state[2] - 1.0), f[2] + state[3] * 0.1,
+                     f[3] - state[4] * 0.1, f[4] + state[5] * 0.1])
+    gripper = np.tanh(1000.0 * (f[0] + fw[1]) + 0.3 * text + 5.0 * (state[6] - state[7]))
+    steps = np.arange(CHUNK)[:, None] * 0.01
+    chunk = np.clip(base[None, :] * 0.5 + steps, -0.3, 0.3)
+    return np.concatenate([chunk, gripper - steps * 20.0], axis=1)
 
 
 @dataclass(frozen=True)
