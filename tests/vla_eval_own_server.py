@@ -8,7 +8,8 @@ The stand-in is named as one (its class name starts with ``Standin``, which is a
 hello says of a server) and answers ``bridgelang.policies.standin.vla_eval_model_chunk``: the
 first action of its chunk, or, with ``chunk_size``, the chunk, which vla-eval's server plays one
 action per observation. FAULT, after AFTER good answers: ``raise`` once (vla-eval's server sends
-an ``error`` message and keeps the connection) or ``die`` (the process exits).
+an ``error`` message and keeps the connection), ``hang`` once (the answer comes ``HANG_S`` late)
+or ``die`` (the process exits).
 """
 
 from __future__ import annotations
@@ -17,14 +18,17 @@ import json
 import os
 import sys
 import threading
+import time
 from contextlib import contextmanager
 
 import anyio
 from vla_eval.model_servers.predict import PredictModelServer
 from vla_eval.model_servers.serve import serve_async
-from vla_eval.specs import GRIPPER_CLOSE_POS, IMAGE_RGB, LANGUAGE, POSITION_DELTA, ROTATION_AA
+from vla_eval.specs import GRIPPER_CLOSE_POS, IMAGE_RGB, DimSpec, LANGUAGE, POSITION_DELTA, ROTATION_AA
 
 from bridgelang.policies.standin import vla_eval_model_chunk
+
+HANG_S = 1.5
 
 
 class StandinVlaEvalServer(PredictModelServer):
@@ -41,8 +45,9 @@ class StandinVlaEvalServer(PredictModelServer):
         return dict(self.params)
 
     def get_action_spec(self) -> dict:
-        return self.spec if self.spec is not None else {"position": POSITION_DELTA, "rotation": ROTATION_AA,
-                                                         "gripper": GRIPPER_CLOSE_POS}
+        if self.spec is not None:  # as a hello carries it
+            return {name: DimSpec.from_dict(raw) for name, raw in self.spec.items()}
+        return {"position": POSITION_DELTA, "rotation": ROTATION_AA, "gripper": GRIPPER_CLOSE_POS}
 
     def get_observation_spec(self) -> dict:
         return {"agentview": IMAGE_RGB, "language": LANGUAGE}
@@ -60,6 +65,10 @@ class StandinVlaEvalServer(PredictModelServer):
         if self.fault and self.answered == self.after:
             if self.fault == "die":
                 os._exit(3)
+            if self.fault == "hang":
+                self.fault = ""
+                time.sleep(HANG_S)  # then answers: too late for the client that asked
+                return {"actions": vla_eval_model_chunk(obs)[0]}
             self.fault = ""  # once: the next request is answered
             raise ValueError("stand-in vla-eval model failed on purpose")
         self.answered += 1
