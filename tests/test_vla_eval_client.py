@@ -29,7 +29,7 @@ import pytest
 from bridgelang.core.errors import BackendUnavailable
 from bridgelang.policies.standin import vla_eval_model_chunk
 from bridgelang.policies.vla_eval.hello import LIBERO_ACTION_SPEC, LIBERO_DUMMY_ACTION, LIBERO_PARAMS
-from bridgelang.policies.vla_eval.wire import LIBERO_ENV_RESOLUTION, libero_observation, robosuite_axis_angle
+from bridgelang.policies.vla_eval.wire import LIBERO_ENV_RESOLUTION, robosuite_axis_angle
 from bridgelang.runner.config import RunConfig
 from tests.factories import play
 from tests.fakes import FakeCameraEnv
@@ -89,9 +89,9 @@ class TheirLibero:
 
 def raw_of(obs) -> dict:
     """robosuite's raw observation an upright bridgelang observation came from (frames upside down)."""
-    return {"agentview_image": obs.images["agentview"][::-1, ::-1], "robot0_eye_in_hand_image":
-            obs.images["robot0_eye_in_hand"][::-1, ::-1], "robot0_eef_pos": obs.eef_pos, "robot0_eef_quat": obs.eef_quat,
-            "robot0_gripper_qpos": obs.gripper_qpos}
+    return {"agentview_image": obs.images["agentview"][::-1, ::-1],
+            "robot0_eye_in_hand_image": obs.images["robot0_eye_in_hand"][::-1, ::-1],
+            "robot0_eef_pos": obs.eef_pos, "robot0_eef_quat": obs.eef_quat, "robot0_gripper_qpos": obs.gripper_qpos}
 
 
 def turned_observations(n: int, instruction: str = TASK):
@@ -181,7 +181,8 @@ def test_vla_evals_libero_constructor_spec_and_rotations_are_the_ones_the_client
 
     assert tuple(inspect.signature(cls.__init__).parameters)[1:] == LIBERO_PARAMS
     assert cls().get_action_spec() == LIBERO_ACTION_SPEC
-    assert their.LIBERO_ENV_RESOLUTION == LIBERO_ENV_RESOLUTION and tuple(their.LIBERO_DUMMY_ACTION) == LIBERO_DUMMY_ACTION
+    assert their.LIBERO_ENV_RESOLUTION == LIBERO_ENV_RESOLUTION
+    assert tuple(their.LIBERO_DUMMY_ACTION) == LIBERO_DUMMY_ACTION
     quats = np.random.default_rng(0).normal(size=(200, 4))
     quats = np.vstack([quats / np.linalg.norm(quats, axis=1, keepdims=True), [[0, 0, 0, 1.0], [0, 0, 0, -1.0]]])
     for q in quats:
@@ -301,13 +302,15 @@ def test_the_served_model_is_in_the_config_hash():
         return policy.served, RunConfig(policy="vla-eval", policy_options={"port": port, **options}).with_served(
             policy.served).hash
 
-    served, named = run_hash(StandinVlaEvalServer(FULL), model="standin-a")
-    assert served["model_server"] == "StandinVlaEvalServer" and served["model"] == "standin-a" and "address" not in served
-    assert run_hash(StandinVlaEvalServer(FULL), model="standin-a", timeout_s="5") == (served, named)  # other port
-    assert run_hash(StandinVlaEvalServer({"send_state": True}), model="standin-a")[1] != named  # asked for other things
-    other_spec = {**{k: v.to_dict() for k, v in LIBERO_ACTION_SPEC.items()}, "extra": {"name": "x", "dims": 1, "format": "raw"}}
-    assert run_hash(StandinVlaEvalServer(FULL, action_spec=other_spec), model="standin-a")[1] != named
-    unnamed = [run_hash(StandinVlaEvalServer(FULL)) for _ in range(2)]  # no checkpoint named: the address tells them apart
+    name = "standin-a"
+    served, named = run_hash(StandinVlaEvalServer(FULL), model=name)
+    assert served["model_server"] == "StandinVlaEvalServer" and served["model"] == name and "address" not in served
+    assert run_hash(StandinVlaEvalServer(FULL), model=name, timeout_s="5") == (served, named)  # another port
+    assert run_hash(StandinVlaEvalServer({"send_state": True}), model=name)[1] != named  # asked for other things
+    other_spec = {**{k: v.to_dict() for k, v in LIBERO_ACTION_SPEC.items()}, "extra": {"name": "x", "dims": 1,
+                                                                                       "format": "raw"}}
+    assert run_hash(StandinVlaEvalServer(FULL, action_spec=other_spec), model=name)[1] != named
+    unnamed = [run_hash(StandinVlaEvalServer(FULL)) for _ in range(2)]  # no checkpoint named: the address tells
     assert all("address" in s for s, _ in unnamed) and unnamed[0][1] != unnamed[1][1]
 
 
@@ -336,3 +339,23 @@ def test_camera_on_libero_steps_send_what_vla_evals_make_obs_builds_from_robosui
             policy.close()
     finally:
         env.close()
+
+
+@pytest.mark.sim
+def test_a_libero_episode_through_vla_evals_own_server_is_recorded_as_a_stand_ins(tmp_path):
+    from bridgelang.core.case import Case
+    from bridgelang.runner.session import BenchSession
+
+    model = StandinVlaEvalServer(FULL)
+    with serve_in_thread(model) as port:
+        config = RunConfig(policy="vla-eval", planner="none", policy_options={"port": str(port), "model": "standin"})
+        session = BenchSession(config, "vla-eval-own", tmp_path)
+        session.protocol = dataclasses.replace(session.protocol, max_steps={k: 8 for k in session.protocol.max_steps})
+        try:
+            record = session.run(Case.parse("libero_goal-t00-i00-s7-none"))
+        finally:
+            session.close()
+    assert record.status == "ok" and record.steps == 8 and record.policy == "vla-eval" and record.error is None
+    assert record.policy_kind == "stand-in" and len(model.received) == 8
+    assert session.run_config.served["model_server"] == "StandinVlaEvalServer"
+    assert session.run_config.hash == config.with_served(session.run_config.served).hash != config.hash

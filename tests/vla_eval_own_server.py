@@ -24,7 +24,7 @@ from contextlib import contextmanager
 import anyio
 from vla_eval.model_servers.predict import PredictModelServer
 from vla_eval.model_servers.serve import serve_async
-from vla_eval.specs import GRIPPER_CLOSE_POS, IMAGE_RGB, DimSpec, LANGUAGE, POSITION_DELTA, ROTATION_AA
+from vla_eval.specs import GRIPPER_CLOSE_POS, IMAGE_RGB, LANGUAGE, POSITION_DELTA, ROTATION_AA, DimSpec
 
 from bridgelang.policies.standin import vla_eval_model_chunk
 

@@ -80,14 +80,15 @@ class VlaEvalClient:
     def health(self) -> None:
         """vla-eval's servers answer ``GET /health`` once loaded; then the handshake, whose hello
         says what the server asks for."""
+        timeout_s = self.options.timeout_s
         try:
-            with urllib.request.urlopen(f"http://{self.uri.split('://', 1)[1]}/health", timeout=min(self.options.timeout_s, 10)):
+            with urllib.request.urlopen(f"http://{self.uri.split('://', 1)[1]}/health", timeout=min(timeout_s, 10)):
                 pass
         except urllib.error.HTTPError:
             pass  # something answers HTTP there: try the handshake
         except OSError as exc:
-            raise BackendUnavailable(f"no vla-eval server answers at {self.uri} ({describe(exc, self.options.timeout_s)}); "
-                                     "start one (e.g. `python -m vla_eval.model_servers.pi0 --address 0.0.0.0:8000`), "
+            raise BackendUnavailable(f"no vla-eval server answers at {self.uri} ({describe(exc, timeout_s)}); "
+                                     "start one (`vla-eval serve --config MODEL_SERVER.yaml`), "
                                      "or pass --policy-option host=HOST --policy-option port=PORT") from None
         from bridgelang.policies.vla_eval.hello import UnhonourableRequest
 
@@ -96,7 +97,8 @@ class VlaEvalClient:
         except UnhonourableRequest as exc:
             raise BackendUnavailable(f"{self.source}: {exc}") from None
         except Exception as exc:  # noqa: BLE001 - whatever the handshake raised, one message
-            raise BackendUnavailable(f"{self.source}: the websocket handshake failed: {type(exc).__name__}: {exc}") from None
+            raise BackendUnavailable(f"{self.source}: the websocket handshake failed: "
+                                     f"{type(exc).__name__}: {exc}") from None
 
     def _connect(self):
         """The connection, opened and its hello read where there is none; a server whose hello
@@ -119,8 +121,9 @@ class VlaEvalClient:
             self.hello, self.terms = conn.hello, terms
             address = self.uri.split("://", 1)[1]
             self.served = hello_terms.served_identity(conn.hello, model=self.options.model, address=address)
-            served = {"kind": "stand-in", "policy": conn.hello.get("model_server")} if hello_terms.is_standin(conn.hello) else {}
-            self.info = served_info(type(self).info, served)
+            standin = hello_terms.is_standin(conn.hello)
+            self.info = served_info(type(self).info, {"kind": "stand-in", "policy": conn.hello.get("model_server")}
+                                    if standin else {})
         self._conn = conn
         return conn
 

@@ -86,7 +86,8 @@ class Connection:
 
 def libero_observation(obs, terms: Terms) -> dict:
     cameras = ("agentview", "wrist") if terms.send_wrist_image else ("agentview",)
-    out: dict = {"images": {name: libero_frame(obs, name) for name in cameras}, "task_description": str(obs.instruction)}
+    out: dict = {"images": {name: libero_frame(obs, name) for name in cameras},
+                 "task_description": str(obs.instruction)}
     if terms.send_state:
         out["states"] = libero_state(obs, terms.quat_no_antipodal)
     return out
