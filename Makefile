@@ -19,6 +19,12 @@ $(STAMP): requirements.lock pyproject.toml
 	$(BIN)/pip install --quiet --no-compile -r requirements.lock
 	# openpi's client: --no-deps because its metadata pins numpy<2, which its code does not need
 	$(BIN)/pip install --quiet --no-compile --no-deps openpi-client==0.1.2
+	# inspect-ai (the `inspect` extra: `bridgelang export --format inspect`), its dependencies in the lock:
+	# --no-deps because its metadata caps fsspec<=2026.6.0 (the lock has 2026.9.0, for huggingface_hub and
+	# torch) and wants aiobotocore, which caps python-dateutil<3 (the lock has 4.0.0). Writing and reading logs
+	# work without aiobotocore and s3fs (logs on S3 need them); `inspect view` imports them, so browse the logs
+	# from an environment of its own: pip install inspect-ai==0.3.297
+	$(BIN)/pip install --quiet --no-compile --no-deps inspect-ai==0.3.297
 	$(BIN)/pip install --quiet --no-compile --no-deps -e .
 	touch $(STAMP)
 
