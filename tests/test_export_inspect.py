@@ -5,6 +5,7 @@ and the command's refusals (not a run, an unknown format, inspect_ai missing) in
 import json
 import subprocess
 import sys
+from datetime import datetime
 from pathlib import Path
 
 import pytest
@@ -24,13 +25,13 @@ PLAN_CLEANED = "grasp the black bowl; place the black bowl on the plate"
 FROZEN = TrajectoryFeatures(window=50, steps_seen=300, path_m=0.4, tail_path_m=0.001, tail_net_m=0.0005,
                             tail_reversal_rate=0.0, tail_gripper_toggles=0)
 # (suite, task, mode, fields): two suites x two modes, a success, a frozen failure, a timeout,
-# an error, a refusal, a planned instruction
+# an error (after the environment's success: still a failure), a refusal, a planned instruction
 EPISODES = [
     ("libero_goal", 0, "none", dict(success=True, steps=120)),
     ("libero_goal", 1, "none", dict(success=False, steps=300, trajectory=FROZEN)),
     ("libero_goal", 0, "cleaned", dict(success=True, steps=140, plan_status="ok", plan_raw=PLAN_RAW,
                                        plan_cleaned=PLAN_CLEANED, instruction=f"t. {PLAN_CLEANED}")),
-    ("libero_goal", 1, "cleaned", dict(success=False, steps=17, status="error", error="policy server closed")),
+    ("libero_goal", 1, "cleaned", dict(success=True, steps=17, status="error", error="policy server closed")),
     ("libero_spatial", 0, "none", dict(success=True, steps=90)),
     ("libero_spatial", 2, "none", dict(success=False, steps=0, status="refused", error="instruction declined")),
     ("libero_spatial", 0, "cleaned", dict(success=False, steps=300, plan_status="ok", plan_raw=PLAN_RAW,
@@ -83,12 +84,14 @@ def exported(tmp_path_factory):
 def test_one_log_per_suite_and_mode_each_printed_with_its_samples(exported):
     run, records, logs, stdout = exported
     groups = {(r.suite, r.mode) for r in records}
-    assert set(logs) == groups and len(logs) == 4
+    assert set(logs) == groups and len(logs) == 4 and len(stdout.strip().splitlines()) == 4
     assert sorted(p.name for p in (run / "inspect").iterdir()) == sorted(f"{s}-{m}.eval" for s, m in groups)
     for (suite, mode), log in logs.items():
         n = sum((r.suite, r.mode) == (suite, mode) for r in records)
-        assert f"{run / 'inspect' / f'{suite}-{mode}.eval'} ({n} samples)" in stdout
+        assert f"{run / 'inspect' / f'{suite}-{mode}.eval'} ({n} sample{'' if n == 1 else 's'})" in stdout
         assert log.status == "success" and log.eval.task == f"{suite}/{mode}"
+        first = min(datetime.fromisoformat(r.started_at) for r in records if (r.suite, r.mode) == (suite, mode))
+        assert datetime.fromisoformat(log.eval.created) == datetime.fromisoformat(log.stats.started_at) == first
 
 
 def test_no_episode_is_dropped(exported):

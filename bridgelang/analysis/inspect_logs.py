@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import os
 from collections import defaultdict
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import bridgelang
@@ -81,14 +81,24 @@ def eval_log(meta: RunMeta | None, run_dir: Path, suite: str, mode: str, records
     """One (suite, mode) as an ``EvalLog``: spec, results and a sample per record."""
     from inspect_ai.log import EvalLog, EvalStats
 
-    started = sorted(r.started_at for r in records if r.started_at)
+    began, ended = time_span(records)
     return EvalLog(
         status="success",
-        eval=eval_spec(meta, suite, mode, records, created=started[0] if started else now()),
+        eval=eval_spec(meta, suite, mode, records, created=began or now()),
         results=eval_results(records),
-        stats=EvalStats(started_at=started[0] if started else "", completed_at=started[-1] if started else ""),
+        stats=EvalStats(started_at=began, completed_at=ended),
         samples=[sample(r, run_dir, out_dir) for r in records],
     )
+
+
+def time_span(records: list[EpisodeRecord]) -> tuple[str, str]:
+    """When the first of the episodes started and the last ended ("" for records without a start time)."""
+    starts = [(datetime.fromisoformat(r.started_at), r.wall_s) for r in records if r.started_at]
+    if not starts:
+        return "", ""
+    began = min(t for t, _ in starts)
+    ended = max(t + timedelta(seconds=wall) for t, wall in starts)
+    return began.isoformat(timespec="milliseconds"), ended.isoformat(timespec="milliseconds")
 
 
 def run_facts(meta: RunMeta | None, records: list[EpisodeRecord]) -> dict:

@@ -40,5 +40,5 @@ def run_export(args) -> int:
     except MissingExtraError as exc:  # inspect_ai not installed: say which extra, never a traceback
         raise ValueError(str(exc)) from None
     for path, samples in written:
-        print(f"wrote {path} ({samples} samples)")
+        print(f"wrote {path} ({samples} sample{'' if samples == 1 else 's'})")
     return 0
