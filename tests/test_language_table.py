@@ -77,3 +77,17 @@ def test_a_runs_report_shows_its_contrasts_and_its_probe(tmp_path):
     text = md.read_text()
     assert "### C. Contrasts: what moved the rate" in text and "cleaned vs other_plan" in text
     assert "### L. The language-following probe" in text and "libero_goal_other_task" in text
+
+
+def test_the_committed_summary_is_what_its_command_makes_from_the_committed_runs():
+    """baselines/language/summary.json is `bridgelang language summary` over baselines/language/runs."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    runs = lang.read_language_runs(root / lang.RUNS_DIR)
+    assert "scripted" in runs, sorted(runs)
+    committed = json.loads((root / lang.SUMMARY).read_text())
+    assert committed == json.loads(json.dumps(lang.summary(runs)))
+    for label, (head, records) in runs.items():
+        assert committed["policies"][label]["arms"], label
+        assert head["config_hash"] in committed["config_hashes"] and len(records) >= 400, label
