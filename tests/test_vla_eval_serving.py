@@ -21,6 +21,7 @@ proxy in front of one (``serve-planner-proxy``), both served by vla-eval's own `
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -175,25 +176,48 @@ def test_bad_input_is_one_line_and_exit_status_2(args, message):
 @pytest.mark.sim
 def test_vla_evals_own_libero_benchmark_and_orchestrator_evaluate_the_served_stand_in(tmp_path):
     """vla-eval's REAL ``LIBEROBenchmark`` (LIBERO and robosuite in this venv, rendered with EGL as
-    its module sets) under vla-eval's own orchestrator (``vla_eval.api.run``, in-process, not in
-    Docker, nothing saved): one episode of libero_goal's first task, 6 steps."""
+    its module sets; the variables it sets are put back after) under vla-eval's own orchestrator
+    (``vla_eval.api.run``: in-process, not in Docker, nothing saved) evaluates the served stand-in
+    on one episode of libero_goal's first task, 6 steps; every answer is the stand-in's own on the
+    observation it was given, and that observation is the real one (both cameras, the state)."""
     from vla_eval.api import run
 
-    server = standin_server()
+    policy, asked = POLICIES.build("standin-image"), []
+    own = policy.act
+
+    def act(obs):
+        asked.append((obs, own(obs)))
+        return asked[-1][1]
+
+    policy.act = act
+    server = policy_server(policy)
     config = {"server": {"timeout": 60}, "output_dir": str(tmp_path),
               "benchmarks": [{"benchmark": "vla_eval.benchmarks.libero.benchmark:LIBEROBenchmark",
                               "params": {"suite": "libero_goal", "seed": 7}, "max_tasks": 1, "episodes_per_task": 1,
                               "max_steps": 6}]}
-    with serve_background(server) as handle:
-        results = run(config, server_url=handle.url, docker=False, no_save=True)
-    assert len(results) == 1, results
-    text = json.dumps(results, default=str)
-    episodes = results[0]["tasks"] if "tasks" in results[0] else results[0]
-    assert server.episodes and server.episodes[0]["suite"] == "libero_goal", (server.episodes, text[:2000])
-    assert server.episodes[0]["instruction"] == "open the middle drawer of the cabinet"
-    assert "failure_reason" not in text or '"failure_reason": null' in text, text[:2000]
-    assert '"steps": 6' in text, text[:2000]
-    assert episodes
+    saved = {k: os.environ.get(k) for k in ("EGL_PLATFORM", "PYOPENGL_PLATFORM")}
+    try:
+        with serve_background(server) as handle:
+            results = run(config, server_url=handle.url, docker=False, no_save=True)
+    finally:
+        for key, value in saved.items():
+            os.environ.pop(key, None) if value is None else os.environ.__setitem__(key, value)
+    (result,) = results
+    assert result["num_errors"] == 0 and result["server_info"]["model_server"] == "StandinBridgelangPolicyServer"
+    (task,) = result["tasks"]
+    assert task["task"] == "open the middle drawer of the cabinet"
+    (episode,) = task["episodes"]
+    assert episode["steps"] == 6 and "failure_reason" not in episode, episode
+    assert server.episodes == [{"instruction": task["task"], "seed": 7, "suite": "libero_goal"}]
+    assert len(asked) == 6
+    fresh = POLICIES.build("standin-image")
+    fresh.reset(task["task"], 7, suite="libero_goal")
+    for obs, answered in asked:
+        assert sorted(obs.images) == ["agentview", "robot0_eye_in_hand"] and obs.instruction == task["task"]
+        assert all(f.shape == (256, 256, 3) and f.dtype == np.uint8 for f in obs.images.values())
+        assert np.isclose(np.linalg.norm(obs.eef_quat), 1.0) and obs.eef_pos[2] > 0.5  # a real hand above the table
+        assert np.array_equal(answered, fresh.act(obs))
+    assert len({a.tobytes() for _, a in asked}) > 1  # the frames changed what it answered
 
 
 # ---- serve-planner-proxy ----------------------------------------------------------------------------
