@@ -22,6 +22,11 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
+import time
+import urllib.request
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -44,7 +49,7 @@ from tests.fakes import FakeCameraEnv
 from tests.standin_servers import free_port
 from tests.test_cli import bridgelang
 from tests.test_vla_clients import client
-from tests.test_vla_eval_client import FULL, TheirLibero, raw_of, server_process, turned_observations
+from tests.test_vla_eval_client import FULL, ROOT, TheirLibero, raw_of, server_process, turned_observations
 from tests.vla_eval_own_server import StandinVlaEvalServer, serve_in_thread
 
 FAST = dict(timeout_s="5", retries="1", backoff_s="0.05")
@@ -294,3 +299,55 @@ def test_a_dead_upstream_mid_episode_is_the_episodes_error_and_the_next_episode_
     assert second.status == "ok" and second.steps == 8 and second.error is None
     assert [r["fused_instruction"] for r in proxy.records] == [first.instruction, second.instruction]  # mode none
 
+
+
+@contextmanager
+def command(*args: str, port: int):
+    """``bridgelang ARGS`` as a process, once vla-eval's ``GET /health`` answers on ``port``."""
+    proc = subprocess.Popen([sys.executable, "-m", "bridgelang", *args], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    try:
+        for _ in range(600):
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=1):
+                    break
+            except OSError:
+                if proc.poll() is not None:
+                    pytest.fail(f"bridgelang {' '.join(args)} exited: {proc.stdout.read()}")
+                time.sleep(0.1)
+        else:
+            pytest.fail(f"bridgelang {' '.join(args)} did not answer /health in 60 s")
+        yield proc
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def test_the_commands_chain_client_proxy_and_served_policy(tmp_path):
+    """The two commands as processes: bridgelang's client -> ``serve-planner-proxy`` (planner none,
+    mode blank: the upstream is told the empty instruction) -> ``serve-policy standin-image
+    --protocol vla-eval``; the actions are the stand-in's, told the empty instruction, in-process."""
+    policy_port, proxy_port, record, steps = free_port(), free_port(), tmp_path / "proxy.jsonl", 5
+    with command("serve-policy", "standin-image", "--protocol", "vla-eval", "--port", str(policy_port),
+                 port=policy_port) as served:
+        with command("serve-planner-proxy", "--upstream", f"ws://127.0.0.1:{policy_port}", "--planner", "none",
+                     "--mode", "blank", "--port", str(proxy_port), "--record", str(record), port=proxy_port) as proxy:
+            remote, env = client("vla-eval", port=proxy_port, **FAST), FakeCameraEnv()
+            remote.health()
+            episode = play(env, remote, max_steps=steps)
+            remote.close()
+            proxy.terminate()
+            said = proxy.communicate(timeout=10)[0]
+        served.terminate()
+        said += served.communicate(timeout=10)[0]
+    assert episode.status == "ok" and episode.steps == steps and remote.info.kind == "stand-in"
+    assert remote.hello["model_server"] == "StandinBridgelangPlannerProxy"
+    assert "serving policy standin-image (stand-in) as a vla-eval model server (StandinBridgelangPolicyServer)" in said
+    assert "serving planner none (mode blank)" in said
+    local_env = FakeCameraEnv()
+    play(local_env, POLICIES.build("standin-image"), max_steps=steps, instruction="")
+    want = np.array([libero_gripper(a.astype(np.float32)) for a in played(local_env, steps)])
+    assert np.array_equal(played(env, steps), want)
+    (line,) = [json.loads(x) for x in record.read_text().splitlines()]
+    assert (line["original_instruction"], line["fused_instruction"]) == (episode.instruction, "")
+    assert line["upstream_server"] == "StandinBridgelangPolicyServer" and line["plan_status"] is None
