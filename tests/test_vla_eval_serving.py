@@ -15,7 +15,10 @@ proxy in front of one (``serve-planner-proxy``), both served by vla-eval's own `
   (``tests/vla_eval_own_server.py``), driven by bridgelang's client: the upstream saw the fused
   instruction (plan from the first frame, by the bench's fusion), the actions came back unchanged,
   the record holds both instructions; a dead upstream mid-episode is the episode's error with the
-  reason and the next episode connects again.
+  reason and the next episode connects again; with the simulator, vla-eval's real
+  ``LIBEROBenchmark`` and orchestrator play an episode through the proxy in front of the served
+  stand-in;
+- the two commands as processes, chained (client -> ``serve-planner-proxy`` -> ``serve-policy``).
 """
 
 from __future__ import annotations
@@ -351,3 +354,47 @@ def test_the_commands_chain_client_proxy_and_served_policy(tmp_path):
     (line,) = [json.loads(x) for x in record.read_text().splitlines()]
     assert (line["original_instruction"], line["fused_instruction"]) == (episode.instruction, "")
     assert line["upstream_server"] == "StandinBridgelangPolicyServer" and line["plan_status"] is None
+
+
+@pytest.mark.sim
+def test_vla_evals_own_libero_benchmark_asks_the_bridgelang_question_through_the_proxy(tmp_path):
+    """vla-eval's REAL ``LIBEROBenchmark`` under its own orchestrator (``vla_eval.api.run``,
+    in-process) plays one 4-step libero_goal episode through the proxy (a stand-in planner, mode
+    cleaned) in front of the served stand-in policy: the policy was reset with the fused instruction
+    and told it at every step, the planner planned once from the benchmark's first frame; in front of a
+    stand-in the proxy names itself one."""
+    from vla_eval.api import run
+
+    planner, policy = StandinFramePlanner(), POLICIES.build("standin-image")
+    told = []
+    own = policy.act
+
+    def act(obs):
+        told.append(obs.instruction)
+        return own(obs)
+
+    policy.act = act
+    config = {"server": {"timeout": 60}, "output_dir": str(tmp_path),
+              "benchmarks": [{"benchmark": "vla_eval.benchmarks.libero.benchmark:LIBEROBenchmark",
+                              "params": {"suite": "libero_goal", "seed": 7}, "max_tasks": 1, "episodes_per_task": 1,
+                              "max_steps": 4}]}
+    saved = {k: os.environ.get(k) for k in ("EGL_PLATFORM", "PYOPENGL_PLATFORM")}
+    server = policy_server(policy)
+    try:
+        with serve_background(server) as upstream:
+            proxy = planner_proxy(planner, "cleaned", upstream.url, record=tmp_path / "proxy.jsonl", timeout_s=30)
+            with serve_background(proxy) as handle:
+                (result,) = run(config, server_url=handle.url, docker=False, no_save=True)
+    finally:
+        for key, value in saved.items():
+            os.environ.pop(key, None) if value is None else os.environ.__setitem__(key, value)
+    task = "open the middle drawer of the cabinet"
+    plan = parse_strict(PLAN)
+    fused = fuse(task, "cleaned", plan, clean_plan(plan))
+    assert result["num_errors"] == 0 and result["server_info"]["model_server"] == "StandinBridgelangPlannerProxy"
+    assert result["tasks"][0]["episodes"][0]["steps"] == 4
+    assert server.episodes == [{"instruction": fused, "seed": 7, "suite": "libero_goal"}] and told == [fused] * 4
+    assert len(planner.seen) == 1 and planner.seen[0][1] == task and planner.seen[0][0].shape == (256, 256, 3)
+    (line,) = proxy.records
+    assert (line["original_instruction"], line["fused_instruction"]) == (task, fused)
+    assert line["task"]["episode_idx"] == 0 and line["task"]["suite"] == "libero_goal"
