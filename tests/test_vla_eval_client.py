@@ -148,7 +148,7 @@ def test_what_is_sent_and_played_is_what_vla_evals_libero_adapter_sends_and_play
         remote.reset("open the drawer", 7, suite="libero_goal")  # the first episode's end is sent here
         remote.close()
         time.sleep(0.2)
-    assert model.starts[0] == {"task": {"name": TASK, "suite": "libero_goal"}}
+    assert model.starts[0] == {"task": {"name": TASK, "suite": "libero_goal", "seed": 7}}
     assert model.ends[0] == {"steps": 6} and len(model.ends) == 2  # at the next reset, then at close
     grippers = set()
     for o, sent, action in zip(obs, model.received, got):

@@ -102,7 +102,8 @@ def test_an_episode_through_bridgelangs_client_plays_the_stand_ins_own_actions()
     want = np.array([libero_gripper(a.astype(np.float32)) for a in played(local_env, steps)])  # float32 on the wire
     got = played(remote_env, steps)
     assert np.array_equal(got, want) and len(np.unique(got[:, 0])) > 1  # the actions move with the frames
-    assert server.episodes == [{"instruction": episode.instruction, "seed": 7, "suite": episode.suite}]
+    # the seed the policy was reset with (the case's scene seed), sent in the task as vla-eval forwards a task's scalars
+    assert server.episodes == [{"instruction": episode.instruction, "seed": episode.scene_seed, "suite": episode.suite}]
     assert episode.instruction and episode.suite
 
 
@@ -264,7 +265,7 @@ def test_the_proxy_plans_from_the_first_frame_forwards_the_fused_instruction_and
     assert episode.status == "ok" and episode.steps == steps and fused != told and told in fused
     assert remote.hello["model_server"] == "StandinBridgelangPlannerProxy"  # in front of a stand-in
     assert remote.hello["observation_params"] == FULL  # the upstream's, so the benchmark sends what it asked for
-    assert upstream.starts == [{"task": {"name": fused, "suite": episode.suite}}]
+    assert upstream.starts == [{"task": {"name": fused, "suite": episode.suite, "seed": episode.scene_seed}}]
     assert len(upstream.received) == steps and all(o["task_description"] == fused for o in upstream.received)
     assert len(planner.seen) == 1 and planner.seen[0][1] == told and planner.seen[0][2] is None
     assert np.array_equal(planner.seen[0][0], upstream.received[0]["images"]["agentview"])  # the first frame

@@ -8,7 +8,8 @@ and what is played is what it plays (``wire``): one observation per step, one 7-
 (``hello``); what it asked for and its action spec are part of the served model's identity.
 
 Episodes are vla-eval's: ``episode_start`` with the task (its name, the instruction as the bench
-gives it, plan fused in, and the suite; a bridgelang policy is not told the task's id or init
+gives it, plan fused in; the suite; ``seed``, the seed the policy is reset with, a scalar as
+vla-eval's runner forwards its task's; a bridgelang policy is not told the task's id or init
 state), an ``observation`` per step, ``episode_end``. A policy has no end-of-episode call, so
 ``episode_end`` is sent at the next ``reset`` or at ``close``: vla-eval's model servers only
 clear their per-episode state there (the chunk buffer), which the next ``episode_start`` clears
@@ -135,7 +136,8 @@ class VlaEvalClient:
         last = None
         for attempt in range(self.options.retries + 1):
             try:
-                self._connect().send(MessageType.EPISODE_START, {"task": {"name": instruction, "suite": suite}})
+                task = {"name": instruction, "suite": suite, "seed": int(seed)}
+                self._connect().send(MessageType.EPISODE_START, {"task": task})
             except ValueError as exc:  # UnhonourableRequest, or a hello vla-eval's codec cannot read
                 self._drop()
                 raise TransportError(f"{self.source}: {exc}") from None
