@@ -1,12 +1,13 @@
 # Two commands on a fresh machine (Python 3.11, pip, Debian):
 #   make bench   set up .venv, then play `pytest bench -k libero_goal` on the embedded default
 #   make test    set up .venv, then run the unit, property and small simulator tests on two workers
+#   make openvla-venv  set up .venv-openvla: OpenVLA's own pins (transformers 4.40.1), for the tests of its real code
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup bench test bench-all clean
+.PHONY: setup bench test bench-all clean openvla-venv
 
 setup: $(STAMP)
 
@@ -36,5 +37,25 @@ bench: setup
 test: setup
 	MUJOCO_GL=egl $(BIN)/pytest tests -n 2
 
+# OpenVLA's own model code (openvla-local on a real checkpoint, deploy.py) loads only under its pins:
+# transformers 4.40.1, tokenizers 0.19.1, timm 0.9.16. A venv of its own beside .venv, with the simulator
+# (the tests play LIBERO episodes in it) and this project --no-deps. torch 2.14.1 + torchvision 0.29.1 (a CUDA
+# build that runs on the CPU): PyPI's torchvision does not import beside the CPU torch 2.13.0 of .venv (its _C.so
+# links libtorch_cuda.so), and the CPU wheels' index is not reachable here. Prints what it installed, its time and size.
+OPENVLA_VENV := .venv-openvla
+OPENVLA_STAMP := $(OPENVLA_VENV)/.installed
+
+openvla-venv: $(OPENVLA_STAMP)
+
+$(OPENVLA_STAMP): requirements-openvla.lock pyproject.toml
+	@start=$$(date +%s); \
+	test -x $(OPENVLA_VENV)/bin/python || $(PYTHON) -m venv $(OPENVLA_VENV); \
+	$(OPENVLA_VENV)/bin/pip install --quiet --no-compile -r requirements-openvla.lock && \
+	$(OPENVLA_VENV)/bin/pip install --quiet --no-compile --no-deps -e . && \
+	$(OPENVLA_VENV)/bin/pip freeze && \
+	$(OPENVLA_VENV)/bin/python -c "import torchvision, timm, transformers; print('transformers', transformers.__version__, 'timm', timm.__version__, 'torchvision', torchvision.__version__)" && \
+	echo "$(OPENVLA_VENV): $$(( $$(date +%s) - start )) s, $$(du -sh $(OPENVLA_VENV) | cut -f1)" && \
+	touch $@
+
 clean:
-	rm -rf $(VENV)
+	rm -rf $(VENV) $(OPENVLA_VENV)
