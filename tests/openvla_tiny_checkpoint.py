@@ -16,7 +16,8 @@ Hugging Face code) and writes a checkpoint folder laid out as OpenVLA's released
   ``image_sizes`` override the values the backbone id derives; created with ``pretrained=False``,
   as OpenVLA's code always does), the Llama-2 text model has 2 layers, 64 wide, Llama-2's vocabulary
   of 32,000 ids plus ``<PAD>``, padded to 32,064;
-- the weights: random (``torch.manual_seed(seed)``, OpenVLA's own ``_init_weights``), except the
+- the weights: random (``torch.manual_seed(seed)``, OpenVLA's own ``_init_weights`` with
+  ``initializer_range`` 0.1 rather than Llama's 0.02, so that the tiny model's action follows the image), except the
   language-model head, whose rows outside the 256 action ids (the last 256 ids below 32,000) are
   zeroed: with a random head nearly every greedy token falls outside them; this way the model
   emits action tokens and its action depends on the image. ``bridgelang_random_weights: true``
@@ -44,6 +45,10 @@ NAME = "openvla-tiny-random-weights"
 KEYS = ("libero_spatial_no_noops", "libero_object_no_noops", "libero_goal_no_noops", "libero_10_no_noops")
 VOCAB, PAD_ID, SPACE_ID, N_BINS, PAD_TO = 32000, 32000, 29871, 256, 64
 BACKBONE = "dinosiglip-vit-so-224px"
+# OpenVLA's _init_weights draws every linear and embedding weight from N(0, initializer_range); at Llama's 0.02
+# this tiny model gives openvla-local's self-check pair (a noise image, and it with its top half inverted) one
+# action; at 0.1 the pair, and other images, get different actions
+INIT_STD = 0.1
 TINY_TIMM = ["vit_tiny_patch16_224", "vit_tiny_patch16_224"]
 CODE = ("configuration_prismatic.py", "modeling_prismatic.py", "processing_prismatic.py")
 # what openvla/openvla-7b's preprocessor_config.json holds; the builder derives them and checks
@@ -148,7 +153,7 @@ def build(third_party_dir, out_dir, *, seed: int = 0) -> Path:
         arch_specifier="no-align+fused-gelu-mlp", use_fused_vision_backbone=True, image_resize_strategy="resize-naive",
         text_config=text, llm_max_length=2048, pad_token_id=PAD_ID, pad_to_multiple_of=PAD_TO,
         timm_model_ids=TINY_TIMM, timm_override_act_layers=[None, None], image_sizes=[224, 224],
-        torch_dtype="float32", bridgelang_random_weights=True,
+        torch_dtype="float32", initializer_range=INIT_STD, bridgelang_random_weights=True,
         bridgelang_note=f"OpenVLA's own model code (openvla/openvla prismatic_hf) with random weights, seed {seed}, "
                         f"{'x'.join(TINY_TIMM)} featurizers and a 2-layer 64-wide Llama: a test checkpoint, not a "
                         "trained model",
