@@ -13,6 +13,19 @@ patch embeddings never reach the language model), so the model answers the instr
 such a model is refused with that explanation instead of producing a benchmark of a blind
 policy. OpenVLA's pins are transformers 4.40.1, tokenizers 0.19.1, timm 0.9.10-0.9.16.
 
+A checkpoint that runs OpenVLA's own code (its ``auto_map`` names ``modeling_prismatic``) is
+refused before loading under any other transformers than 4.40 (``make openvla-venv`` builds a venv
+with the pins): 4.57 fails loading it (``_supports_sdpa``), 5.x importing ``PaddingStrategy``.
+Two of OpenVLA's own rules are kept, and one of its bugs worked around:
+- the prompt: ``deploy.py``'s v01 prompt (its system prompt, ``USER: ... ASSISTANT:``) when the
+  checkpoint's path contains "v01", as ``deploy.py`` decides; else ``In: ...?\nOut:``;
+- ``predict_action`` appends the empty token 29871 to ``input_ids`` but not to the attention mask,
+  which crashes eager attention (``The size of tensor a (N+1) must match ... (N)``; sdpa hides
+  it): the ids are given here already ending in 29871 with the mask extended by one, so
+  ``predict_action`` appends nothing and every attention implementation sees the same sequence;
+- a checkpoint whose config says ``bridgelang_random_weights`` (the tests' tiny checkpoint of
+  OpenVLA's real classes) is labelled a stand-in, its description saying real code, random weights.
+
 Served by ``bridgelang serve-policy openvla-local --policy-option path=CKPT --trust-remote-code``
 (``act_batch``: the image arrives preprocessed by the client, as with ``deploy.py``), or used
 in-process by the bench (``act``: this process preprocesses like the ``openvla`` client).
@@ -22,7 +35,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -36,13 +49,52 @@ from bridgelang.policies.openvla.client import CAMERA
 from bridgelang.policies.openvla.preprocess import openvla_image
 
 PROMPT = "In: What action should the robot take to {instruction}?\nOut:"
+# deploy.py's SYSTEM_PROMPT and its prompt for checkpoints whose path contains "v01"
+SYSTEM_PROMPT = ("A chat between a curious user and an artificial intelligence assistant. "
+                 "The assistant gives helpful, detailed, and polite answers to the user's questions.")
+V01_PROMPT = SYSTEM_PROMPT + " USER: What action should the robot take to {instruction}? ASSISTANT:"
+EMPTY_TOKEN = 29871  # Llama-2's "▁", which predict_action appends after "Out:" / "ASSISTANT:"
+OPENVLA_PINS = "transformers==4.40.1 tokenizers==0.19.1 timm==0.9.16"
+OPENVLA_TIMM = {"0.9.10", "0.9.11", "0.9.12", "0.9.16"}  # the versions modeling_prismatic.py accepts
 BLIND_MODEL = ("the model gives the same action for two different images: it ignores the image. OpenVLA's "
                "model code does this silently on transformers >= 4.50 (openvla/openvla issue 346); install "
                "OpenVLA's pins (transformers==4.40.1 tokenizers==0.19.1 timm==0.9.16) in the model's venv")
 
 
-def openvla_prompt(instruction: str) -> str:
-    return PROMPT.format(instruction=instruction.lower())
+def openvla_prompt(instruction: str, path: str | Path = "") -> str:
+    """OpenVLA's prompt (deploy.py's ``get_openvla_prompt``): the v01 form when the checkpoint's
+    path contains "v01"."""
+    return (V01_PROMPT if "v01" in str(path) else PROMPT).format(instruction=instruction.lower())
+
+
+def runs_openvla_code(config: dict) -> bool:
+    """Whether a checkpoint's ``auto_map`` loads OpenVLA's own model code (``modeling_prismatic``)."""
+    return any(str(ref).split(".")[0].endswith("modeling_prismatic") for ref in (config.get("auto_map") or {}).values())
+
+
+def check_openvla_pins(path: Path) -> None:
+    """Refuse, before loading, a transformers that OpenVLA's own code cannot run under."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    import transformers
+
+    version = transformers.__version__
+    if version.split(".")[:2] == ["4", "40"]:
+        try:
+            timm = installed("timm")
+        except PackageNotFoundError:
+            timm = "none"
+        if timm in OPENVLA_TIMM:
+            return
+        raise BackendUnavailable(f"{path} runs OpenVLA's own model code (modeling_prismatic.py), which accepts timm "
+                                 f"{', '.join(sorted(OPENVLA_TIMM))} only; this venv has timm {timm}. OpenVLA's pins: "
+                                 f"{OPENVLA_PINS} (`make openvla-venv` builds .venv-openvla)")
+    raise BackendUnavailable(
+        f"{path} runs OpenVLA's own model code (modeling_prismatic.py), which needs OpenVLA's pins {OPENVLA_PINS}; "
+        f"this venv has transformers {version} (4.57 fails loading it: no _supports_sdpa; 5.x fails importing "
+        "PaddingStrategy; from 4.50 on, where it loads, it ignores the image: openvla/openvla issue 346). Run it "
+        "from a venv with those pins: `make openvla-venv` builds .venv-openvla")
 
 
 def pick_unnorm_key(norm_stats: dict, suite: str) -> str | None:
@@ -78,6 +130,20 @@ def model_class(path: Path):
         raise BackendUnavailable(f"{path}/config.json has no auto_map entry for AutoModelForVision2Seq: "
                                  "not an OpenVLA checkpoint folder")
     return get_class_from_dynamic_module(ref, str(path))
+
+
+def with_empty_token(inputs):
+    """The processor's inputs ending in the empty token 29871, the attention mask extended with
+    it: what ``predict_action`` means to run (it appends the token to ``input_ids`` alone)."""
+    import torch
+
+    ids, mask = inputs["input_ids"], inputs.get("attention_mask")
+    if bool(torch.all(ids[:, -1] == EMPTY_TOKEN)):
+        return inputs
+    inputs["input_ids"] = torch.cat([ids, torch.full((ids.shape[0], 1), EMPTY_TOKEN, dtype=ids.dtype)], dim=1)
+    if mask is not None:
+        inputs["attention_mask"] = torch.cat([mask, torch.ones((mask.shape[0], 1), dtype=mask.dtype)], dim=1)
+    return inputs
 
 
 @dataclass(frozen=True)
@@ -124,6 +190,7 @@ class OpenVLALocal:
         self.self_check = o.self_check
         self._model = self._processor = None
         self._instruction, self._key = "", None
+        self._openvla_code = False
 
     # -- loading ------------------------------------------------------------------------------
     def health(self) -> None:
@@ -143,6 +210,14 @@ class OpenVLALocal:
         if not self.trust:
             raise BackendUnavailable(f"{self.path} loads through its own model code: pass --trust-remote-code "
                                      "(serve-policy) or --policy-option trust_remote_code=true, having read that code")
+        config = json.loads((self.path / "config.json").read_text())
+        self._openvla_code = runs_openvla_code(config)
+        if self._openvla_code:
+            check_openvla_pins(self.path)
+        if config.get("bridgelang_random_weights"):
+            self.info = replace(type(self).info, kind="stand-in",
+                                description="OpenVLA's own model code (transformers remote code) with random weights: "
+                                            f"{config.get('bridgelang_note') or 'a test checkpoint'}")
         import torch
         from transformers import AutoProcessor
 
@@ -170,7 +245,8 @@ class OpenVLALocal:
         if np.array_equal(first, second):
             import transformers
 
-            raise BackendUnavailable(f"{self.path}: {BLIND_MODEL} (this venv has transformers {transformers.__version__})")
+            raise BackendUnavailable(f"{self.path}: {BLIND_MODEL} "
+                                     f"(this venv has transformers {transformers.__version__})")
 
     # -- inference ------------------------------------------------------------------------------
     def predict(self, image: np.ndarray, instruction: str, unnorm_key: str | None) -> np.ndarray:
@@ -179,7 +255,10 @@ class OpenVLALocal:
         from PIL import Image
 
         self.load()
-        inputs = self._processor(openvla_prompt(instruction), Image.fromarray(np.asarray(image)).convert("RGB"))
+        inputs = self._processor(openvla_prompt(instruction, self.path),
+                                 Image.fromarray(np.asarray(image)).convert("RGB"))
+        if self._openvla_code:
+            inputs = with_empty_token(inputs)
         inputs = inputs.to(self.device, dtype=self.dtype)
         with torch.inference_mode():
             action = self._model.predict_action(**inputs, unnorm_key=unnorm_key, do_sample=False)
