@@ -4,16 +4,20 @@
   so a test can look at what the model was sent;
 - ``FaultyActServer``: an ``/act`` server that misbehaves in one named way (answers
   ``"error"``, NaN, the wrong shape, dies after N answers, or never answers);
-- ``FaultyWebsocketServer``: the same for openpi's websocket protocol.
+- ``FaultyWebsocketServer``: the same for openpi's websocket protocol;
+- ``answering_process``: a server started as a process, handed over once its health route answers.
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
+import os
 import socket
+import subprocess
 import threading
 import time
+import urllib.request
 from contextlib import contextmanager
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
@@ -26,6 +30,33 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+@contextmanager
+def answering_process(argv: list[str], health_url: str, *, what: str, seconds: float = 30, stop: str = "kill",
+                      **popen):
+    """``argv`` as a process (one BLAS thread), yielded once ``health_url`` answers; a process that
+    exits first, or never answers, fails the test with what it printed. ``stop``: kill or terminate."""
+    import pytest
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1", **popen.pop("env", {})}
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **popen)
+    try:
+        deadline = time.monotonic() + seconds
+        while True:
+            try:
+                with urllib.request.urlopen(health_url, timeout=1):
+                    break
+            except OSError:
+                if proc.poll() is not None:
+                    pytest.fail(f"{what} exited: {proc.stdout.read()}")
+                if time.monotonic() > deadline:
+                    pytest.fail(f"{what} did not answer {health_url} in {seconds:g} s")
+                time.sleep(0.1)
+        yield proc
+    finally:
+        getattr(proc, stop)()
+        proc.wait(timeout=10)
 
 
 @contextmanager

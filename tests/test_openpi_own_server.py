@@ -8,12 +8,8 @@ client sends against the one openpi's LIBERO example (``examples/libero/main.py`
 from __future__ import annotations
 
 import ast
-import os
 import re
-import subprocess
 import sys
-import time
-import urllib.request
 from contextlib import contextmanager
 from pathlib import Path
 from types import SimpleNamespace
@@ -25,7 +21,7 @@ from bridgelang.policies.openpi.client import openpi_observation
 from bridgelang.policies.standin import openpi_model_chunk
 from tests.factories import play
 from tests.fakes import FakeCameraEnv
-from tests.standin_servers import free_port
+from tests.standin_servers import answering_process, free_port
 from tests.test_vla_clients import client, observations
 
 pytestmark = pytest.mark.third_party
@@ -36,24 +32,10 @@ ROOT = SERVER.parents[1]
 @contextmanager
 def openpi_server(third_party: Path, *fault: str):
     port = free_port()
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen([sys.executable, str(SERVER), str(third_party), str(port), *fault], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        for _ in range(300):
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=1):
-                    break
-            except OSError:
-                if proc.poll() is not None:
-                    pytest.fail(f"openpi's server exited: {proc.stdout.read()}")
-                time.sleep(0.1)
-        else:
-            pytest.fail("openpi's server did not answer /healthz in 30 s")
+    with answering_process([sys.executable, str(SERVER), str(third_party), str(port), *fault],
+                           f"http://127.0.0.1:{port}/healthz", what="openpi's server",
+                           env={"PYTHONPATH": str(ROOT)}) as proc:
         yield port, proc
-    finally:
-        proc.kill()
-        proc.wait(timeout=10)
 
 
 FAST = dict(timeout_s="2", retries="1", backoff_s="0.05")

@@ -15,11 +15,8 @@ import inspect
 import json
 import os
 import re
-import subprocess
 import sys
 import time
-import urllib.request
-from contextlib import contextmanager
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -33,7 +30,7 @@ from bridgelang.policies.vla_eval.wire import LIBERO_ENV_RESOLUTION, robosuite_a
 from bridgelang.runner.config import RunConfig
 from tests.factories import play
 from tests.fakes import FakeCameraEnv
-from tests.standin_servers import free_port
+from tests.standin_servers import answering_process, free_port
 from tests.test_vla_clients import client, observations
 from tests.vla_eval_own_server import StandinVlaEvalServer, serve_in_thread
 
@@ -206,26 +203,9 @@ def test_a_server_error_message_ends_the_episode_with_it_and_the_next_episode_is
     assert second.status == "ok" and second.steps == 12 and second.error is None
 
 
-@contextmanager
 def server_process(port: int, params: dict, *fault: str):
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen([sys.executable, str(SERVER), str(port), json.dumps(params), *fault], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        for _ in range(300):
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=1):
-                    break
-            except OSError:
-                if proc.poll() is not None:
-                    pytest.fail(f"vla-eval's server exited: {proc.stdout.read()}")
-                time.sleep(0.1)
-        else:
-            pytest.fail("vla-eval's server did not answer /health in 30 s")
-        yield proc
-    finally:
-        proc.kill()
-        proc.wait(timeout=10)
+    return answering_process([sys.executable, str(SERVER), str(port), json.dumps(params), *fault],
+                             f"http://127.0.0.1:{port}/health", what="vla-eval's server", env={"PYTHONPATH": str(ROOT)})
 
 
 def test_a_dropped_connection_ends_the_episode_and_the_next_one_reconnects():

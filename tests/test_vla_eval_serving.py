@@ -25,11 +25,7 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
-import time
-import urllib.request
-from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -49,7 +45,7 @@ from bridgelang.text.fuse import fuse
 from bridgelang.text.plan import parse_strict
 from tests.factories import play
 from tests.fakes import FakeCameraEnv
-from tests.standin_servers import free_port
+from tests.standin_servers import answering_process, free_port
 from tests.test_cli import bridgelang
 from tests.test_vla_clients import client
 from tests.test_vla_eval_client import FULL, ROOT, TheirLibero, raw_of, server_process, turned_observations
@@ -305,26 +301,10 @@ def test_a_dead_upstream_mid_episode_is_the_episodes_error_and_the_next_episode_
 
 
 
-@contextmanager
 def command(*args: str, port: int):
     """``bridgelang ARGS`` as a process, once vla-eval's ``GET /health`` answers on ``port``."""
-    proc = subprocess.Popen([sys.executable, "-m", "bridgelang", *args], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
-    try:
-        for _ in range(600):
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=1):
-                    break
-            except OSError:
-                if proc.poll() is not None:
-                    pytest.fail(f"bridgelang {' '.join(args)} exited: {proc.stdout.read()}")
-                time.sleep(0.1)
-        else:
-            pytest.fail(f"bridgelang {' '.join(args)} did not answer /health in 60 s")
-        yield proc
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+    return answering_process([sys.executable, "-m", "bridgelang", *args], f"http://127.0.0.1:{port}/health",
+                             what=f"bridgelang {' '.join(args)}", seconds=60, stop="terminate", cwd=ROOT)
 
 
 def test_the_commands_chain_client_proxy_and_served_policy(tmp_path):
