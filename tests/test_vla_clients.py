@@ -467,3 +467,30 @@ def test_a_camera_on_policys_episode_is_filmed_while_played(tmp_path):
     assert index == [{"case_id": record.case_id, "video": f"videos/{record.case_id}.mp4", "live": True, "frames": 6}]
     assert (run_dir / index[0]["video"]).stat().st_size > 1000  # the settled frame and one per step
     assert "filmed while played, 6 frames" in live_video_lines(run_dir)[0]
+
+
+@pytest.mark.parametrize("transformers_version, timm_version, says", [
+    ("4.57.6", "1.0.31", "this venv has transformers 4.57.6 (4.57 fails loading it: no _supports_sdpa"),
+    ("5.27.0", "1.0.31", "this venv has transformers 5.27.0 (4.57 fails loading it: no _supports_sdpa; 5.x fails "
+                         "importing PaddingStrategy"),
+    ("4.40.1", "1.0.31", "which accepts timm 0.9.10, 0.9.11, 0.9.12, 0.9.16 only; this venv has timm 1.0.31"),
+])
+def test_openvla_local_refuses_openvlas_own_code_outside_its_pins_before_loading(monkeypatch, transformers_version,
+                                                                                   timm_version, says):
+    """The versions OpenVLA's modeling_prismatic.py cannot run under, each refused naming the pins
+    (the message is printed: `pytest -s`); the load itself is tested in tests/test_openvla_own_code.py."""
+    import importlib.metadata
+
+    import transformers
+
+    from bridgelang.policies.openvla.local import OPENVLA_PINS, check_openvla_pins
+
+    monkeypatch.setattr(transformers, "__version__", transformers_version)
+    monkeypatch.setattr(importlib.metadata, "version", lambda name: timm_version if name == "timm" else "0")
+    with pytest.raises(BackendUnavailable) as refused:
+        check_openvla_pins(Path("ckpt"))
+    print(f"\ntransformers {transformers_version}, timm {timm_version}: {refused.value}")
+    assert says in str(refused.value) and OPENVLA_PINS in str(refused.value) and "make openvla-venv" in str(refused.value)
+    monkeypatch.setattr(transformers, "__version__", "4.40.1")
+    monkeypatch.setattr(importlib.metadata, "version", lambda name: "0.9.16")
+    check_openvla_pins(Path("ckpt"))  # OpenVLA's pins pass
