@@ -490,7 +490,8 @@ def test_openvla_local_refuses_openvlas_own_code_outside_its_pins_before_loading
     with pytest.raises(BackendUnavailable) as refused:
         check_openvla_pins(Path("ckpt"))
     print(f"\ntransformers {transformers_version}, timm {timm_version}: {refused.value}")
-    assert says in str(refused.value) and OPENVLA_PINS in str(refused.value) and "make openvla-venv" in str(refused.value)
+    message = str(refused.value)
+    assert says in message and OPENVLA_PINS in message and "make openvla-venv" in message
     monkeypatch.setattr(transformers, "__version__", "4.40.1")
     monkeypatch.setattr(importlib.metadata, "version", lambda name: "0.9.16")
     check_openvla_pins(Path("ckpt"))  # OpenVLA's pins pass
