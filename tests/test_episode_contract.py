@@ -139,7 +139,7 @@ def test_replay_writes_a_video_of_a_failed_case_that_retraces_its_record(tmp_pat
     assert frames[0].std() > 10  # a picture of the scene, not a blank buffer
 
 
-NEEDS_BACKEND = {"openvla": {}, "openpi": {}, "openvla-local": {"path": "a-checkpoint-folder"}}
+NEEDS_BACKEND = {"openvla": {}, "openpi": {}, "vla-eval": {}, "openvla-local": {"path": "a-checkpoint-folder"}}
 
 
 def test_no_registered_non_privileged_policy_receives_an_object_pose():
