@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -255,6 +256,12 @@ def test_the_proxy_plans_from_the_first_frame_forwards_the_fused_instruction_and
             remote.health()
             episode = play(env, remote, max_steps=steps)
             remote.close()
+            # the episode_end goes through the proxy on its own time: stopping the proxy first would
+            # end the upstream's episode with vla-eval's empty disconnect result instead
+            for _ in range(100):
+                if upstream.ends:
+                    break
+                time.sleep(0.05)
     told = episode.instruction
     plan = parse_strict(PLAN)
     fused = fuse(told, "cleaned", plan, clean_plan(plan))
