@@ -51,6 +51,7 @@ from vla_eval.model_servers.base import ModelServer
 from vla_eval.specs import DimSpec
 
 from bridgelang.core.case import DEFAULT_SEED, MODES
+from bridgelang.core.store import append_line
 from bridgelang.core.transport import describe
 from bridgelang.policies.vla_eval.hello import STANDIN_PREFIX, is_standin
 from bridgelang.registry import check_name
@@ -63,7 +64,7 @@ HELLO_KEYS = ("observation_params", "action_spec", "observation_spec")  # what t
 
 def check_proxy(planner, mode: str) -> None:
     """Refuse a planner or mode the proxy cannot honour, naming it and why."""
-    check_name("fusion mode", mode, [m for m in MODES])
+    check_name("fusion mode", mode, list(MODES))
     info = planner.info
     if info.privileged:
         raise ValueError(f"planner {info.name!r} cannot plan behind a vla-eval benchmark: it reads the simulator's "
@@ -272,8 +273,7 @@ class BridgelangPlannerProxy(ModelServer):
         with self._write_lock:
             self.records.append(entry)
             if self.record_path is not None:
-                with self.record_path.open("a") as f:
-                    f.write(json.dumps(entry, default=str) + "\n")
+                append_line(self.record_path, json.dumps(entry, default=str))
 
 
 class StandinBridgelangPlannerProxy(BridgelangPlannerProxy):

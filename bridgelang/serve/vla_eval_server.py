@@ -50,7 +50,6 @@ from vla_eval.specs import IMAGE_RGB, LANGUAGE, STATE_EEF_POS_AA_GRIP
 
 from bridgelang.core.case import DEFAULT_SEED
 from bridgelang.core.observation import Observation
-from bridgelang.policies import model_identity
 from bridgelang.policies.actions import check_action
 from bridgelang.policies.vla_eval.hello import LIBERO_ACTION_SPEC, STANDIN_PREFIX
 from bridgelang.policies.vla_eval.wire import CAMERAS
@@ -126,7 +125,7 @@ class BridgelangPolicyServer(PredictModelServer):
     def __init__(self, policy, factory=None):
         super().__init__()  # no chunk: a bridgelang policy answers one action per observation
         check_servable(policy.info)
-        self.info, self.identity = policy.info, model_identity(policy)
+        self.info = policy.info
         self.source = f"policy {policy.info.name!r}"
         self._factory = factory
         self._idle, self._sessions, self._lock = [policy], {}, threading.Lock()
