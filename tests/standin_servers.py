@@ -17,6 +17,7 @@ import socket
 import subprocess
 import threading
 import time
+import urllib.error
 import urllib.request
 from contextlib import contextmanager
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -35,8 +36,9 @@ def free_port() -> int:
 @contextmanager
 def answering_process(argv: list[str], health_url: str, *, what: str, seconds: float = 30, stop: str = "kill",
                       **popen):
-    """``argv`` as a process (one BLAS thread), yielded once ``health_url`` answers; a process that
-    exits first, or never answers, fails the test with what it printed. ``stop``: kill or terminate."""
+    """``argv`` as a process (one BLAS thread), yielded once ``health_url`` answers (any HTTP status:
+    OpenVLA's deploy.py has no health route); a process that exits first, or never answers, fails
+    the test with what it printed. ``stop``: kill, or terminate (then kill after 20 s)."""
     import pytest
 
     env = {**os.environ, "OMP_NUM_THREADS": "1", **popen.pop("env", {})}
@@ -47,6 +49,8 @@ def answering_process(argv: list[str], health_url: str, *, what: str, seconds: f
             try:
                 with urllib.request.urlopen(health_url, timeout=1):
                     break
+            except urllib.error.HTTPError:  # a server answered
+                break
             except OSError:
                 if proc.poll() is not None:
                     pytest.fail(f"{what} exited: {proc.stdout.read()}")
@@ -56,7 +60,11 @@ def answering_process(argv: list[str], health_url: str, *, what: str, seconds: f
         yield proc
     finally:
         getattr(proc, stop)()
-        proc.wait(timeout=10)
+        try:
+            proc.wait(timeout=20 if stop == "terminate" else 10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 @contextmanager

@@ -23,7 +23,6 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -31,7 +30,7 @@ from pathlib import Path
 import pytest
 
 from bridgelang.core.errors import BackendUnavailable
-from tests.standin_servers import free_port
+from tests.standin_servers import answering_process, free_port
 
 pytestmark = pytest.mark.third_party
 
@@ -73,32 +72,10 @@ def tiny_checkpoint(openvla_venv, third_party, tmp_path_factory) -> Path:
     return Path(done.stdout.strip().splitlines()[-1])
 
 
-def start(args: list[str], url: str, timeout_s: float = 240) -> subprocess.Popen:
+def start(args: list[str], url: str):
     """A server in the OpenVLA venv, once ``url`` answers (any HTTP status)."""
-    proc = subprocess.Popen([str(VENV_PYTHON), *args], env=venv_env(), cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            urllib.request.urlopen(url, timeout=2).close()
-            return proc
-        except urllib.error.HTTPError:
-            return proc
-        except OSError:
-            if proc.poll() is not None:
-                pytest.fail(f"{args[:3]} exited: {proc.stdout.read()[-4000:]}")
-            time.sleep(0.5)
-    proc.kill()
-    pytest.fail(f"{args[:3]} did not answer {url} in {timeout_s:.0f} s: {proc.stdout.read()[-4000:]}")
-
-
-def stop(proc: subprocess.Popen) -> None:
-    proc.terminate()
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+    return answering_process([str(VENV_PYTHON), *args], url, what=" ".join(args[:3]), seconds=240, stop="terminate",
+                             env=venv_env(), cwd=ROOT)
 
 
 def client_episode(options: dict, tmp_path: Path):
@@ -132,14 +109,11 @@ def test_openvla_local_plays_a_libero_episode_on_openvlas_own_code(tiny_checkpoi
 @pytest.mark.sim
 def test_serve_policy_openvla_local_in_the_openvla_venv_plays_through_act(tiny_checkpoint, tmp_path):
     port = free_port()
-    proc = start(["-m", "bridgelang.cli", "serve-policy", "openvla-local", "--path", str(tiny_checkpoint),
-                  "--trust-remote-code", "--policy-option", "dtype=float32", "--policy-option", "device=cpu",
-                  "--port", str(port)], f"http://127.0.0.1:{port}/health")
-    try:
+    with start(["-m", "bridgelang.cli", "serve-policy", "openvla-local", "--path", str(tiny_checkpoint),
+                "--trust-remote-code", "--policy-option", "dtype=float32", "--policy-option", "device=cpu",
+                "--port", str(port)], f"http://127.0.0.1:{port}/health"):
         health = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=5).read())
         record, info = client_episode({"url": f"http://127.0.0.1:{port}"}, tmp_path)
-    finally:
-        stop(proc)
     assert health["policy"] == "openvla-local" and health["kind"] == "stand-in"
     assert health["model"]["path"] == "openvla-tiny-random-weights"
     assert record.error is None and record.steps == CASE_STEPS and record.policy == "openvla"
@@ -149,12 +123,9 @@ def test_serve_policy_openvla_local_in_the_openvla_venv_plays_through_act(tiny_c
 @pytest.mark.sim
 def test_openvlas_own_deploy_py_serves_the_openvla_client_an_episode(third_party, tiny_checkpoint, tmp_path):
     port = free_port()
-    proc = start([str(RUN), "deploy", str(third_party), str(tiny_checkpoint), str(port)], f"http://127.0.0.1:{port}/")
-    try:
+    with start([str(RUN), "deploy", str(third_party), str(tiny_checkpoint), str(port)], f"http://127.0.0.1:{port}/"):
         record, info = client_episode({"url": f"http://127.0.0.1:{port}", "model": "openvla-tiny-random-weights"},
                                       tmp_path)
-    finally:
-        stop(proc)
     assert record.error is None and record.steps == CASE_STEPS and record.policy == "openvla"
     assert record.policy_kind == "vla"  # deploy.py says nothing of what it hosts: `model=` names it in the hash
 
