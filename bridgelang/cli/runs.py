@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from bridgelang.cli.common import add
+from bridgelang.cli.sequential import sequential_args
 from bridgelang.core.store import RECORDS, new_run_id, read_records, read_run
 from bridgelang.runner.config import config_differences
 from bridgelang.runner.launch import launch
@@ -21,6 +22,10 @@ def add_parsers(sub) -> None:
             run_compare)
     p.add_argument("reference", help="reports/<run-id> of the reference run, e.g. played with --sim stock")
     p.add_argument("other", help="reports/<run-id> of the run compared with it")
+    p.add_argument("--sequential", action="store_true",
+                   help="also play the sequential paired test over the shared cases (docs/sequential.md)")
+    sequential_args(p)
+    p.add_argument("--order-seed", type=int, default=0, help="seed of the stratified case order (default 0)")
     p = add(sub, "table", "write the per-task table of one or more runs as JSON and markdown", run_table)
     p.add_argument("run", nargs="+", help="reports/<run-id> (several runs: each case may be in one only)")
     p.add_argument("--modes", help="only these modes, comma-separated (default: all in the runs)")
@@ -61,6 +66,10 @@ def run_summary(args) -> int:
 def run_compare(args) -> int:
     from bridgelang.analysis.pairs import compare_runs
 
+    if args.sequential:
+        from bridgelang.analysis.sequential import Design
+
+        Design(alpha=args.alpha, effect=args.effect)  # bad --alpha or --effect: one line, before reading runs
     (meta_a, ref), (meta_b, other) = (read_run(Path(r), need_meta=False) for r in (args.reference, args.other))
     config_a, config_b = ((m.run_config if m is not None else None) or {} for m in (meta_a, meta_b))
     changes = config_differences(config_a, config_b) if config_a and config_b else []
@@ -74,7 +83,24 @@ def run_compare(args) -> int:
         print(f"{row.suite}: {p.n} pairs; reference {p.reference_rate}, other {p.other_rate}; "
               f"flipped {p.fixes + p.breaks} ({p.fixes} to success, {p.breaks} to failure), "
               f"exact McNemar p = {p.p_value:.3f}; identical trajectories {row.same_trajectory}/{p.n}")
+    if args.sequential:
+        print(_sequential_line(ref, other, args))
     return 0
+
+
+def _sequential_line(ref: list, other: list, args) -> str:
+    """The sequential test over every shared (case, mode) pair, beside the fixed design's McNemar."""
+    from bridgelang.analysis.sequential import Design, run_pairs
+    from bridgelang.analysis.sequential_summary import fixed_decision
+
+    a = {(*r.pair_key, r.mode): r.succeeded for r in ref}
+    b = {(*r.pair_key, r.mode): r.succeeded for r in other}
+    n = len(a.keys() & b.keys())
+    design = Design(alpha=args.alpha, effect=args.effect, max_pairs=n)
+    decision = run_pairs(a, b, design, args.order_seed)
+    return (f"sequential (alpha {args.alpha:g}, effect {args.effect:g}, order seed {args.order_seed}): "
+            f"{decision.text()}, {n - decision.pairs} of {n} pairs unneeded; "
+            f"fixed design ({n} pairs, exact McNemar): {fixed_decision(a, b, args.alpha)}")
 
 
 def run_table(args) -> int:
