@@ -131,6 +131,16 @@ def test_a_missing_checkpoint_says_how_to_build_one(tmp_path):
         load_checkpoint(tmp_path)
 
 
+def test_a_missing_checkpoint_is_the_policy_unavailable_before_any_episode(tmp_path):
+    # the bench plugin's health check turns BackendUnavailable into a usage error naming the folder
+    from bridgelang.core.errors import BackendUnavailable
+    from bridgelang.policies.learned.policy import LearnedStatePolicy
+
+    policy = LearnedStatePolicy(checkpoint=str(tmp_path / "nowhere"))
+    with pytest.raises(BackendUnavailable, match=r"nowhere is not a learned-state checkpoint.*one of: plan-trained, recovery"):
+        policy.health()
+
+
 # ---- the shipped checkpoint -------------------------------------------------------------------
 
 @pytest.fixture(scope="module")

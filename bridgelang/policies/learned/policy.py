@@ -22,9 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from bridgelang.core.errors import BackendUnavailable
 from bridgelang.options import coerce, option
 from bridgelang.policies import PolicyInfo
-from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED, load_checkpoint
+from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED, CheckpointError, load_checkpoint
 from bridgelang.policies.learned.dataset import MAX_TOKENS
 from bridgelang.policies.learned.features import (
     Layout,
@@ -72,7 +73,12 @@ class LearnedStatePolicy:
         self._instruction = ""
 
     def health(self) -> None:
-        self._load()
+        # a missing or altered checkpoint is the run's usage error, said before any episode plays
+        try:
+            self._load()
+        except CheckpointError as exc:
+            names = ", ".join(sorted(NAMED))
+            raise BackendUnavailable(f"{exc} (checkpoint= takes a folder or one of: {names})") from None
 
     def _load(self) -> None:
         if self._net is not None:
