@@ -68,6 +68,9 @@ class FakeEnv:
     def success(self):
         return self.succeed_at is not None and self.t >= self.succeed_at
 
+    def goal_conjuncts_hold(self):  # the stand-in has no BDDL goal: no partial credit
+        return ()
+
     def state_digest(self):  # the stand-in's whole state is its step counter
         return self.t.to_bytes(8, "little")
 
@@ -98,6 +101,18 @@ class FakePolicy:
 
     def act(self, obs):
         return np.zeros(7)
+
+
+class ScriptedGoalEnv(FakeEnv):
+    """A stand-in env with a scripted two-or-more-conjunct goal: ``held(t)`` says which conjuncts
+    hold after ``t`` env steps (the settle's included), in place of LIBERO's predicates."""
+
+    def __init__(self, held, **kw):
+        super().__init__(**kw)
+        self.held = held
+
+    def goal_conjuncts_hold(self):
+        return tuple(bool(h) for h in self.held(self.t))
 
 
 class FakeCameraEnv(FakeEnv):

@@ -79,3 +79,52 @@ def test_rendering_stops_after_the_first_frame_unless_the_policy_needs_images():
     env = _CameraEnv()
     play(env, SeeingPolicy(), max_steps=5)
     assert env.switches == []
+
+
+def test_a_two_goal_task_reaching_one_goal_records_half_progress():
+    from tests.fakes import ScriptedGoalEnv
+
+    # the stand-in's goal: conjunct 0 holds from the 3rd policy step on (10 settle steps first), conjunct 1 never
+    env = ScriptedGoalEnv(lambda t: (t >= 13, False))
+    rec = play(env, FakePolicy(), max_steps=30)
+    assert not rec.success and rec.steps == 30
+    assert rec.progress == 0.5 and rec.progress_max == 0.5 and rec.goal_first_steps == [3, None]
+    assert rec.goals_reached == (1, 2)
+
+
+def test_progress_max_is_the_most_conjuncts_held_at_once_and_the_end_can_fall_below_it():
+    from tests.fakes import ScriptedGoalEnv
+
+    # conjunct 0 from policy step 3 on; conjunct 1 only at steps 5..7, then undone
+    rec = play(ScriptedGoalEnv(lambda t: (t >= 13, 15 <= t < 18)), FakePolicy(), max_steps=30)
+    assert rec.progress == 0.5 and rec.progress_max == 1.0 and rec.goal_first_steps == [3, 5]
+    # a conjunct that holds once the scene has settled counts from step 0, before the policy acted
+    rec = play(ScriptedGoalEnv(lambda t: (t >= 10, t >= 20)), FakePolicy(), max_steps=30)
+    assert rec.goal_first_steps == [0, 10] and rec.progress == 1.0
+
+
+def test_watching_the_goal_leaves_the_trajectory_hash_as_it_was():
+    from tests.fakes import ScriptedGoalEnv
+
+    plain = play(FakeEnv(succeed_at=15), FakePolicy(), max_steps=100)
+    watched = play(ScriptedGoalEnv(lambda t: (t >= 12, t >= 15), succeed_at=15), FakePolicy(), max_steps=100)
+    assert plain.trajectory_hash == watched.trajectory_hash and plain.steps == watched.steps == 5
+    assert plain.progress is None and plain.goal_first_steps is None  # no goal (the plain stand-in): no credit
+    assert watched.progress == watched.progress_max == 1.0 and watched.goal_first_steps == [2, 5]
+
+
+def test_records_without_progress_still_load_and_new_ones_round_trip():
+    import json
+
+    from bridgelang.core.record import EpisodeRecord
+    from tests.factories import record
+
+    old = json.loads(record().to_json())
+    for name in ("progress", "progress_max", "goal_first_steps"):
+        del old[name]  # a record written before partial credit existed
+    back = EpisodeRecord.from_dict(old)
+    assert back.progress is None and back.progress_max is None and back.goal_first_steps is None
+    assert back.goals_reached is None
+    new = record(progress=0.5, progress_max=1.0, goal_first_steps=[3, None])
+    again = EpisodeRecord.from_dict(json.loads(new.to_json()))
+    assert again.goal_first_steps == [3, None] and again.progress == 0.5 and again.goals_reached == (1, 2)

@@ -100,6 +100,11 @@ class EpisodeRecord:
     # first step its goal held; None when the suite has no such task (or the goal never held)
     shortcut_task: str | None = None
     shortcut_step: int | None = None
+    # partial credit: the episode's own BDDL goal, conjunct by conjunct, as the evaluator saw it
+    # after the settle (step 0) and after every step; None in records older than these fields
+    progress: float | None = None  # share of the goal's conjuncts that held at the end
+    progress_max: float | None = None  # the largest share that held at once, at any step
+    goal_first_steps: list | None = None  # per conjunct, the first step it held (None: never)
     status: str = "ok"  # one of STATUSES
     error: str | None = None  # the reason, for "error" and "refused"
     trajectory_hash: str | None = None  # sha256 of the actions and the final simulator state
@@ -157,6 +162,14 @@ class EpisodeRecord:
     def shortcut(self) -> bool | None:
         """The probe's shortcut: did the episode reach the scene's own task's goal (None: no probe)."""
         return None if self.shortcut_task is None else self.shortcut_step is not None
+
+    @property
+    def goals_reached(self) -> tuple[int, int] | None:
+        """(conjuncts held at the end, conjuncts of the goal); None without partial credit."""
+        if self.progress is None or not self.goal_first_steps:
+            return None
+        n = len(self.goal_first_steps)
+        return round(self.progress * n), n
 
     @property
     def outcome(self) -> tuple[bool, str]:

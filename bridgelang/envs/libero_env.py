@@ -147,6 +147,14 @@ class LiberoEnv:
             raise ValueError(f"the goal of {bddl_path} names {sorted(set(missing))}, which this scene lacks")
         return all(bool(domain._eval_predicate(list(conjunct))) for conjunct in goal_conjuncts(bddl_path))
 
+    def goal_conjuncts_hold(self) -> tuple[bool, ...]:
+        """Each conjunct of this task's own BDDL goal, evaluated now the way LIBERO's
+        ``_check_success`` does (its parsed goal, its ``_eval_predicate``): the evaluator's view,
+        for partial credit. The predicates only read the simulator, so watching them leaves
+        every trajectory as it was. Neither the policy nor the planner reads a goal."""
+        domain = self._env.env
+        return tuple(bool(domain._eval_predicate(state)) for state in domain.parsed_problem["goal_state"])
+
     def state_digest(self) -> bytes:
         """The full simulator state (time, qpos, qvel), for the trajectory hash."""
         return hashlib.sha256(np.asarray(self._env.env.sim.get_state().flatten(), dtype=np.float64).tobytes()).digest()

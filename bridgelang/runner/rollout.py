@@ -8,7 +8,8 @@ stops at the first success, at the step limit, or when ``after_step`` says so.
 
 ``run_episode`` is a bench episode under a protocol: the seeded reset and the settle, the
 instruction computed once on the settled first frame (``runner.instruct``), the loop, and an
-``Outcome``. An exception inside the episode (policy, planner or simulator) ends that episode
+``Outcome``, with the partial credit the evaluator watched (``ProgressWatch``: each conjunct of
+the task's goal after every step). An exception inside the episode (policy, planner or simulator) ends that episode
 with status ``error`` and its reason; a ``Refusal`` from the policy ends it as a failure with
 status ``refused``. Neither ends the run.
 """
@@ -107,6 +108,34 @@ class GoalWatch:
 
 
 @dataclass
+class ProgressWatch:
+    """Partial credit: each conjunct of the episode's own goal after the settle (step 0) and after
+    every step (``env.goal_conjuncts_hold``). The evaluator reads the goal; the policy never
+    does, and nothing here feeds back into what is played."""
+
+    first_steps: list | None = None  # per conjunct, the first step it held
+    held_now: int = 0
+    held_most: int = 0
+
+    def __call__(self, env, step: int) -> None:
+        held = env.goal_conjuncts_hold()
+        if self.first_steps is None:
+            self.first_steps = [None] * len(held)
+        for i, holds in enumerate(held):
+            if holds and self.first_steps[i] is None:
+                self.first_steps[i] = step
+        self.held_now = sum(held)
+        self.held_most = max(self.held_most, self.held_now)
+
+    def fields(self) -> dict:
+        """The record's progress fields; all None when nothing was watched or the goal is empty."""
+        if not self.first_steps:
+            return {"progress": None, "progress_max": None, "goal_first_steps": None}
+        n = len(self.first_steps)
+        return {"progress": self.held_now / n, "progress_max": self.held_most / n, "goal_first_steps": list(self.first_steps)}
+
+
+@dataclass
 class Outcome:
     """How a bench episode ended: the record's outcome fields."""
 
@@ -116,6 +145,9 @@ class Outcome:
     steps: int = 0
     first_success_step: int | None = None
     shortcut_step: int | None = None  # the first step the scene's own task's goal held (probe suites)
+    progress: float | None = None  # ProgressWatch.fields
+    progress_max: float | None = None
+    goal_first_steps: list | None = None
     status: str = "ok"
     error: str | None = None
     trajectory_hash: str | None = None
@@ -142,12 +174,14 @@ def run_episode(env, policy, case: Case, task: str, max_steps: int, protocol: Pr
     instruction = Instruction(instruction=task)
     start, timers, played = time.perf_counter(), Timers(), Played()
     watch = GoalWatch(shortcut) if shortcut else None
+    progress = ProgressWatch()
     try:
         instruction = _settle_and_instruct(env, policy, case, task, protocol, timers, instruct, on_step)
+        progress(env, 0)
         with timers.policy:
             policy.reset(instruction.instruction, outcome.scene_seed, suite=case.suite)
         play_steps(env, policy, instruction.instruction, max_steps, privileged=policy.info.privileged, played=played,
-                   timers=timers, after_step=_after_step(on_step, watch))
+                   timers=timers, after_step=_after_step(on_step, watch, progress))
     except InstructionFailed as exc:
         instruction = exc.instruction
         outcome.status, outcome.error = "error", _reason(exc.__cause__ or exc)
@@ -157,6 +191,8 @@ def run_episode(env, policy, case: Case, task: str, max_steps: int, protocol: Pr
         outcome.status, outcome.error = "error", _reason(exc)
     outcome.steps, outcome.success = played.steps, played.success
     outcome.shortcut_step = watch.first_step if watch is not None else None
+    for name, value in progress.fields().items():
+        setattr(outcome, name, value)
     outcome.first_success_step = played.steps if played.success else None
     if played.eef:
         outcome.trajectory = trajectory_features(played.eef, played.actions)
@@ -167,11 +203,9 @@ def run_episode(env, policy, case: Case, task: str, max_steps: int, protocol: Pr
     return instruction, outcome
 
 
-def _after_step(on_step, watch: GoalWatch | None):
-    if on_step is None and watch is None:
-        return None
-
+def _after_step(on_step, watch: GoalWatch | None, progress: ProgressWatch):
     def after(env, step, action):
+        progress(env, step)
         if watch is not None:
             watch(env, step)
         if on_step is not None:
