@@ -159,3 +159,46 @@ def test_a_none_only_run_under_two_seeds_reports_its_flips():
     assert floor["libero_goal"].text() == "1/4 (25.0%)" and floor["libero_goal"].paired.breaks == 1
     assert asymmetry_lines(records) == ["null flips, none against none under another seed: libero_goal 1/4 (25.0%)"]
     assert null_by_suite([record(task_id=t) for t in range(4)]) == {}  # one seed: nothing to compare
+
+
+def _progress_run(tmp_path):
+    """A stand-in run of a two-conjunct task whose records carry partial credit."""
+    run = tmp_path / "partial"
+    run.mkdir()
+    credit = [(True, 1.0, 1.0, [40, 90]), (False, 0.5, 0.5, [60, None]), (False, 0.0, 0.5, [70, None]),
+              (False, 0.5, 1.0, [30, 80])]  # the last held both once, then undid one
+    lines = [record(init_state=i, success=ok, steps=90 if ok else 300, progress=p, progress_max=pm,
+                    goal_first_steps=first).to_json() for i, (ok, p, pm, first) in enumerate(credit)]
+    (run / "episodes.jsonl").write_text("\n".join(lines) + "\n")
+    return run
+
+
+def test_partial_credit_labels_the_failures_and_sits_beside_the_rate(tmp_path):
+    from bridgelang.analysis.failure_modes import failure_label, partial_credit_line
+    from bridgelang.analysis.stats import Mean, wilson
+    from bridgelang.analysis.summary import short_form
+    from bridgelang.core.store import read_records
+
+    records = read_records(_progress_run(tmp_path) / "episodes.jsonl")
+    assert [failure_label(r) for r in records] == [None, "timeout, reached 1 of 2 goals", "timeout, reached 0 of 2 goals (1 at best)",
+                                                   "timeout, reached 1 of 2 goals (2 at best)"]
+    assert partial_credit_line(records).startswith("partial credit of 3 failed episodes with a watched goal: 2 reached 1 of 2")
+    mean = Mean.of(r.progress for r in records)
+    assert mean.value == 0.5 and mean.interval == wilson(2, 4)  # on a 0/1-like total it is the rate's interval
+    table = short_form(records)[1]
+    assert "progress [95%]" in table and "50.0% [15.0, 85.0] n=4" in table
+    md_path, _ = write_report([tmp_path / "partial"], baselines_dir=ROOT / "baselines")
+    md = md_path.read_text()
+    assert "G. Partial credit" in md and "| 50.0% [15.0, 85.0] n=4 " in md and "| 75.0% [" in md  # most at once: 3/4
+
+
+def test_runs_without_partial_credit_keep_their_tables_as_they_were(tmp_path):
+    from bridgelang.analysis.failure_modes import partial_credit_line
+    from bridgelang.analysis.summary import short_form
+    from bridgelang.core.store import read_records
+
+    run = _six_mode_run(tmp_path)
+    records = read_records(run / "episodes.jsonl")
+    assert partial_credit_line(records) is None and "progress" not in short_form(records)[1]
+    md_path, _ = write_report([run], baselines_dir=ROOT / "baselines")
+    assert "Partial credit" not in md_path.read_text()

@@ -13,6 +13,9 @@ changed and printed without replaying anything:
 - ``timeout``: moving but unfinished;
 - ``refused``: the policy declined the instruction before or while acting;
 - ``error``: the episode ended in an error.
+
+Records with partial credit (``progress``, from the evaluator's watch of the goal's conjuncts)
+add how far a failed episode got: ``failure_label`` reads "timeout, reached 1 of 2 goals".
 """
 
 from __future__ import annotations
@@ -68,3 +71,32 @@ def failure_line(records: list, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> 
     t = thresholds
     return (f"failure modes of {failed} failed episodes: {parts} (last {TAIL_STEPS} steps; frozen < {t.frozen_path_m} m "
             f"travel; jitter >= {t.jitter_reversal_rate:.0%} reversals with net < {t.jitter_net_ratio:.0%} of path)")
+
+
+def goals_text(record) -> str | None:
+    """'reached 1 of 2 goals' for a failed episode with partial credit (held at the end, and the
+    most held at once when that was more); None for a success or a record without it."""
+    reached = record.goals_reached
+    if record.succeeded or reached is None:
+        return None
+    held, total = reached
+    most = round((record.progress_max or 0.0) * total)
+    return f"reached {held} of {total} goals" + (f" ({most} at best)" if most > held else "")
+
+
+def failure_label(record, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> str | None:
+    """The failure mode with the goals a failed episode reached, e.g. 'timeout, reached 1 of 2 goals'."""
+    mode = failure_mode(record, thresholds)
+    goals = goals_text(record)
+    return mode if mode is None or goals is None else f"{mode}, {goals}"
+
+
+def partial_credit_line(records: list) -> str | None:
+    """How many failed episodes reached some of their goal's conjuncts; None when no record has partial credit."""
+    failed = [r for r in records if not r.succeeded and r.goals_reached is not None]
+    if not failed:
+        return None
+    counts = Counter(r.goals_reached for r in failed if r.goals_reached[0] > 0)
+    parts = ", ".join(f"{n} reached {held} of {total}" for (held, total), n in sorted(counts.items()))
+    return (f"partial credit of {len(failed)} failed episodes with a watched goal: "
+            + (parts if parts else "none reached any of its goal's conjuncts") + " (conjuncts held at the end)")

@@ -23,7 +23,7 @@ from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import bridgelang
-from bridgelang.analysis.failure_modes import failure_mode
+from bridgelang.analysis.failure_modes import failure_label, failure_mode
 from bridgelang.analysis.stats import Rate
 from bridgelang.core.case import mode_order, suite_order
 from bridgelang.core.record import EpisodeRecord
@@ -204,7 +204,7 @@ def outcome_text(record: EpisodeRecord) -> str:
         return f"success in {record.steps} steps"
     if record.is_error or record.is_refused:
         return f"{record.status} after {record.steps} steps: {record.error}"
-    return f"failure ({failure_mode(record)}) after {record.steps} of {record.max_steps} steps"
+    return f"failure ({failure_label(record)}) after {record.steps} of {record.max_steps} steps"
 
 
 def now() -> str:

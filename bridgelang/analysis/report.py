@@ -4,7 +4,8 @@ Tables follow the paper's layouts: T1 overall by suite (none vs cleaned), T2 sem
 (cleaned, random, common_action), T3 composition (cleaned, full, raw), T4 planner variants
 (when several planners ran). Each of our cells is rate, 95% Wilson interval and n; the paper's
 numbers sit in their own column group, labelled published, and are never mixed with ours.
-Then the asymmetry check, its noise floor, plan executability against fixes and breaks, failure modes, per-task rates, the gate's verdict if one ran, and the
+Then the asymmetry check, its noise floor, plan executability against fixes and breaks, failure modes,
+partial credit (mean progress beside the rate, where the records have it), per-task rates, the gate's verdict if one ran, and the
 run's versions and config.
 """
 
@@ -36,6 +37,7 @@ from bridgelang.analysis.pairs import (
     split_null,
     success_rate,
 )
+from bridgelang.analysis.stats import Mean
 from bridgelang.analysis.summary import modes_of, suites_of
 from bridgelang.core.run import RunMeta
 from bridgelang.core.store import read_run
@@ -198,6 +200,28 @@ def failure_table(records: list) -> Table:
                  note="Thresholds: " + ", ".join(f"{k} = {v}" for k, v in t.items()))
 
 
+def progress_table(records: list) -> Table | None:
+    """Partial credit beside the success rate, per suite and mode; None when no record has it
+    (every run from before the evaluator watched the goal's conjuncts)."""
+    if not any(r.progress is not None for r in records):
+        return None
+    rows = []
+    suites = suites_of(records)
+    for suite in suites + ([ALL] if len(suites) > 1 else []):
+        for mode in modes_of(records):
+            rs = [r for r in records if r.mode == mode and (suite == ALL or r.suite == suite)]
+            watched = [r for r in rs if r.progress is not None]
+            if not watched:
+                continue
+            partial = sum(1 for r in watched if not r.succeeded and (r.goals_reached or (0, 0))[0] > 0)
+            rows.append([suite, mode, _cell(rs), Mean.of(r.progress for r in watched).percent(),
+                         Mean.of(r.progress_max for r in watched).percent(), partial])
+    return Table("G", "Partial credit: the goal's conjuncts held", ["suite", "mode", "success", "progress (at the end)",
+                                                                     "progress (most at once)", "failed, some goals reached"],
+                 rows, "Progress: the share of the task's BDDL goal conjuncts that held, as the evaluator checked "
+                       "after every step (the policy reads no goal); mean [95% Wilson on the mean] n = episodes with it.")
+
+
 def per_task_table(records: list) -> Table:
     rows = []
     tasks = sorted({(r.suite, r.task_id) for r in records}, key=lambda k: (suites_of(records).index(k[0]), k[1]))
@@ -249,7 +273,7 @@ def build_tables(records: list, published: dict) -> list[Table]:
         tables.append(paper_table("T4", records, published, planners))
     tables += [asymmetry_table(records, {row.suite: row for row in floor}, published), null_table(floor) if floor else None,
                contrast_table(records), probe_table(records), executability_table(records), failure_table(records),
-               per_task_table(records)]
+               progress_table(records), per_task_table(records)]
     return [t for t in tables if t is not None]
 
 

@@ -1,6 +1,6 @@
 """The statistics behind every table and the gate, on scipy and statsmodels.
 
-- Rates carry their trials and a 95% Wilson interval.
+- Rates carry their trials and a 95% Wilson interval; so does mean partial credit (``Mean``).
 - Paired arms (the same task, init state and seed) are compared with an exact McNemar test on
   the discordant pairs: two-sided for the asymmetry check, one-sided ("the candidate breaks
   more than it fixes") for the regression gate.
@@ -11,9 +11,10 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-from scipy.stats import binomtest, fisher_exact
+from scipy.stats import binomtest, fisher_exact, norm
 from statsmodels.stats.contingency_tables import mcnemar
 from statsmodels.stats.multitest import multipletests
 from statsmodels.stats.proportion import proportion_confint
@@ -54,6 +55,46 @@ class Rate:
     def __str__(self) -> str:
         lo, hi = self.interval
         return f"{self.successes}/{self.trials} = {100 * self.value:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+@dataclass(frozen=True)
+class Mean:
+    """The mean of values in [0, 1] (partial credit) with a 95% interval: Wilson's score interval
+    applied to the mean. A [0, 1] variable of mean m has variance at most m(1 - m), a 0/1
+    variable's, so the interval is conservative for it; on 0/1 values it is the rate's interval."""
+
+    total: float
+    n: int
+
+    def __post_init__(self):
+        if self.n < 0 or not 0 <= self.total <= self.n + 1e-9:
+            raise ValueError(f"need n >= 0 and a total of n values in [0, 1], got total {self.total} of n {self.n}")
+
+    @classmethod
+    def of(cls, values) -> Mean:
+        values = [float(v) for v in values]
+        if any(not 0 <= v <= 1 for v in values):
+            raise ValueError(f"partial credit must lie in [0, 1], got {[v for v in values if not 0 <= v <= 1][:3]}")
+        return cls(sum(values), len(values))
+
+    @property
+    def value(self) -> float:
+        return self.total / self.n if self.n else float("nan")
+
+    @property
+    def interval(self) -> tuple[float, float]:
+        if self.n == 0:
+            return (0.0, 1.0)
+        z = float(norm.ppf(1 - ALPHA / 2))
+        m, n = self.value, self.n
+        centre = (m + z * z / (2 * n)) / (1 + z * z / n)
+        half = z * math.sqrt(m * (1 - m) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+        return (max(0.0, centre - half), min(1.0, centre + half))
+
+    def percent(self) -> str:
+        """'62.5% [48.6, 74.6] n=50': a table cell."""
+        lo, hi = self.interval
+        return f"{100 * self.value:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] n={self.n}"
 
 
 def mcnemar_exact(fixes: int, breaks: int) -> float:

@@ -1,4 +1,5 @@
-"""The session's short result tables: successes / trials, rate and 95% Wilson interval."""
+"""The session's short result tables: successes / trials, rate and 95% Wilson interval, and mean
+partial credit (``progress``) with its interval where the records have it."""
 
 from __future__ import annotations
 
@@ -6,9 +7,9 @@ from collections import defaultdict
 
 from tabulate import tabulate
 
-from bridgelang.analysis.failure_modes import failure_line
+from bridgelang.analysis.failure_modes import failure_line, partial_credit_line
 from bridgelang.analysis.pairs import asymmetry, null_floor, ratio_text, split_null
-from bridgelang.analysis.stats import Rate
+from bridgelang.analysis.stats import Mean, Rate
 from bridgelang.core.case import mode_order, suite_order
 
 
@@ -31,19 +32,34 @@ def rates_by(records: list, keys: tuple[str, ...]) -> dict[tuple, Rate]:
     return {k: Rate(wins[k], trials[k]) for k in sorted(trials)}
 
 
+def progress_by(records: list, keys: tuple[str, ...]) -> dict[tuple, Mean]:
+    """Mean partial credit (``progress``) per key, over the records that have it."""
+    values = defaultdict(list)
+    for r in records:
+        if r.progress is not None:
+            values[tuple(getattr(r, key) for key in keys)].append(r.progress)
+    return {k: Mean.of(v) for k, v in sorted(values.items())}
+
+
 def suite_mode_table(records: list) -> str:
+    """Rates per suite and mode; mean progress beside them where the records have partial credit."""
     rows = []
     errors, refused = defaultdict(int), defaultdict(int)
     for r in records:
         errors[(r.suite, r.mode)] += r.is_error
         refused[(r.suite, r.mode)] += r.is_refused
     rates = rates_by(records, ("suite", "mode"))
+    progress = progress_by(records, ("suite", "mode"))
     suites, modes = suites_of(records), modes_of(records)
     for (suite, mode), rate in sorted(rates.items(), key=lambda kv: (suites.index(kv[0][0]), modes.index(kv[0][1]))):
         lo, hi = rate.interval
-        rows.append([suite, mode, f"{rate.successes}/{rate.trials}", f"{100 * rate.value:.1f}%",
-                     f"[{100 * lo:.1f}, {100 * hi:.1f}]", errors[(suite, mode)], refused[(suite, mode)]])
-    return tabulate(rows, headers=["suite", "mode", "successes/trials", "rate", "95% Wilson", "errors", "refused"])
+        row = [suite, mode, f"{rate.successes}/{rate.trials}", f"{100 * rate.value:.1f}%",
+               f"[{100 * lo:.1f}, {100 * hi:.1f}]", errors[(suite, mode)], refused[(suite, mode)]]
+        if progress:
+            row.append(progress[(suite, mode)].percent() if (suite, mode) in progress else "-")
+        rows.append(row)
+    headers = ["suite", "mode", "successes/trials", "rate", "95% Wilson", "errors", "refused"]
+    return tabulate(rows, headers=headers + (["progress [95%]"] if progress else []))
 
 
 def labels(records: list) -> str:
@@ -124,7 +140,6 @@ def asymmetry_lines(records: list) -> list[str]:
 
 def short_form(records: list) -> list[str]:
     """What the terminal shows after a run: who, rates, asymmetry, failure modes, timing, plans."""
-    lines = [labels(records), suite_mode_table(records), *asymmetry_lines(records), failure_line(records),
-             timing_line(records)]
-    plan = planner_line(records)
-    return lines + ([plan] if plan else [])
+    lines = [labels(records), suite_mode_table(records), *asymmetry_lines(records), failure_line(records)]
+    lines += [line for line in (partial_credit_line(records), timing_line(records), planner_line(records)) if line]
+    return lines
