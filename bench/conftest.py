@@ -6,11 +6,18 @@
     pytest bench -k libero_goal --gate --strict  # then gate it against baselines/recorded/
     pytest bench --resume RUN_ID                 # play only what RUN_ID has not recorded
     pytest bench --shard 1/4                     # the second of four shards (bridgelang merge joins them)
+    pytest bench -k libero_goal --sequential     # stop each mode-vs-none comparison once decided
 
 Each case plays one episode and appends its record to reports/<run-id>/episodes.jsonl. A case
 passes when its episode was played and recorded — a success, a failure or a refusal of the
 task: the benchmark measures success rates, it does not require success. It fails when the
 episode ended in an error (recorded with its reason), and errors when the harness itself broke.
+
+With ``--sequential`` the cases are played pair by pair in the sequential paired test's
+stratified order (``analysis.sequential_bench``); once a comparison of a mode against ``none``
+is decided, its remaining cases are reported as skipped with the decision, never as passed,
+and the verdicts are printed at the end. Every decision is read from the run's store, so it is
+the same with xdist as serially (it may come a few cases later there).
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ from bridgelang.core.run import RunMeta
 from bridgelang.core.store import (
     RECORDS,
     new_run_id,
+    read_lines,
     read_meta,
     read_records,
     read_run,
@@ -49,6 +57,9 @@ from bridgelang.runner.shards import parse_shard, shard_cases
 from bridgelang.runner.video import live_video_lines
 
 RUN_ID_KEY = "bridgelang_run_id"
+# analysis.sequential.Design's defaults (a test holds them equal), kept here so that a run without
+# --sequential never imports scipy
+SEQUENTIAL_ALPHA, SEQUENTIAL_EFFECT = 0.05, 0.10
 VIDEO_CHOICES = ("none", "failures", "all")
 
 
@@ -85,6 +96,15 @@ def pytest_addoption(parser):
                 help="overwrite the recorded baselines of this configuration with this run, print what changed, and fail")
     g.addoption("--baselines-dir", default="baselines", help="baselines directory (default: baselines)")
     g.addoption("--reports-dir", default="reports", help="where runs are written (default: reports)")
+    g.addoption("--sequential", action="store_true",
+                help="play each (suite, mode) comparison against none in the sequential paired test's order and "
+                     "skip its remaining cases once it is decided (docs/sequential.md)")
+    g.addoption("--sequential-alpha", type=float, default=SEQUENTIAL_ALPHA,
+                help=f"--sequential: false-positive rate of 'differs' (default {SEQUENTIAL_ALPHA})")
+    g.addoption("--sequential-effect", type=float, default=SEQUENTIAL_EFFECT,
+                help=f"--sequential: delta of 'no difference above delta', in success rate (default {SEQUENTIAL_EFFECT})")
+    g.addoption("--sequential-seed", type=int, default=0,
+                help="--sequential: seed of the stratified case order (default 0, as compare --order-seed)")
     g.addoption("--video", default="none", choices=VIDEO_CHOICES,
                 help="MP4s of the failed (or all) cases: replayed with the camera on after the run, or, for a "
                      "camera-on policy (a VLA), filmed while played (default: none)")
@@ -116,6 +136,7 @@ def _run_dir(config) -> Path:
 
 def pytest_configure(config):
     bench = _bench_config(config)
+    _check_sequential(config, bench)
     if _is_worker(config):
         config._bridgelang_run_id = config.workerinput[RUN_ID_KEY]
         index = runtime.xdist_worker_index(os.environ.get("PYTEST_XDIST_WORKER", ""))
@@ -135,6 +156,30 @@ def pytest_configure(config):
                                     f"continue it with --resume {config._bridgelang_run_id}, or pick another --run-id")
         meta = _new_meta(config, bench)
     write_meta(run_dir, meta)
+
+
+def _check_sequential(config, bench: BenchConfig) -> None:
+    if not config.getoption("--sequential"):
+        return
+    if config.getoption("--shard"):
+        raise pytest.UsageError("--sequential decides on the whole run's pairs; it cannot be combined with --shard")
+    from bridgelang.analysis import sequential_bench as sb  # scipy: only for sequential runs
+    from bridgelang.analysis.sequential import Design
+
+    alpha, effect = config.getoption("--sequential-alpha"), config.getoption("--sequential-effect")
+    try:
+        Design(alpha=alpha)
+    except ValueError as exc:
+        raise pytest.UsageError(f"--sequential-alpha {alpha!r}: expected a false-positive rate in (0, 1) ({exc})") from None
+    try:
+        Design(effect=effect)
+    except ValueError as exc:
+        raise pytest.UsageError(f"--sequential-effect {effect!r}: expected a difference in success rate in (0, 1) "
+                                f"({exc})") from None
+    try:
+        sb.check_options(alpha, effect, bench.modes)
+    except ValueError as exc:
+        raise pytest.UsageError(str(exc)) from None
 
 
 def _new_meta(config, bench: BenchConfig) -> RunMeta:
@@ -197,22 +242,65 @@ def _check_init_states(bench: BenchConfig) -> None:
                                     f"asked for {max(bench.init_states)}: use --episodes {n} or fewer")
 
 
+def _case_of(item):
+    return getattr(item, "callspec", None) and item.callspec.params.get("case")
+
+
+@pytest.hookimpl(trylast=True)  # after -k and -m have deselected: a sequential plan is of the cases selected
 def pytest_collection_modifyitems(config, items):
+    if config.getoption("--sequential"):
+        _plan_sequential(config, items)
     done = recorded_case_ids(_run_dir(config)) if config.getoption("--resume") else set()
     keep, skipped = [], []
     for item in items:
-        case = getattr(item, "callspec", None) and item.callspec.params.get("case")
+        case = _case_of(item)
         if case is None:
             keep.append(item)
             continue
         if case.id in done:
             skipped.append(item)
             continue
-        item.add_marker(pytest.mark.xdist_group(case.task_key))  # a task's episodes on one worker: its env is reused
+        # a task's episodes on one worker, so its env is reused; sequentially a pair's, played in order
+        group = _pair_group(case) if config.getoption("--sequential") else case.task_key
+        item.add_marker(pytest.mark.xdist_group(group))
         keep.append(item)
     if skipped:
         config.hook.pytest_deselected(items=skipped)
         items[:] = keep
+
+
+def _pair_group(case) -> str:
+    return "{}-t{:02d}-i{:02d}-s{}".format(*case.pair_key)
+
+
+def _plan_sequential(config, items) -> None:
+    """Order the items pair by pair in the sequential test's order and write the plan the
+    skips and the summary read (every process that collects writes the same plan)."""
+    from bridgelang.analysis import sequential_bench as sb
+
+    cases = [c for c in (_case_of(i) for i in items) if c is not None]
+    plan = sb.make_plan(cases, config.getoption("--sequential-alpha"), config.getoption("--sequential-effect"),
+                        config.getoption("--sequential-seed"))
+    rank = {c: n for n, c in enumerate(sb.play_order(cases, plan))}
+    items.sort(key=lambda item: rank.get(_case_of(item), len(rank)))
+    config._bridgelang_sequential = plan
+    sb.write_plan(_run_dir(config), plan)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    """--sequential: skip a case whose comparison the recorded episodes have decided."""
+    plan = getattr(item.config, "_bridgelang_sequential", None)
+    case = _case_of(item)
+    if plan is None or case is None:
+        return
+    from bridgelang.analysis import sequential_bench as sb
+
+    path = _run_dir(item.config) / RECORDS
+    outcomes = sb.outcomes_of(read_lines(path, while_written=True)) if path.exists() else {}
+    reason = sb.skip_reason(case, plan, sb.decisions(plan, outcomes))
+    if reason is not None:
+        pytest.skip(reason)
 
 
 @pytest.fixture(scope="session")
@@ -286,8 +374,23 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
                   f"versions: {json.dumps(records[-1].versions)}")
     for line in getattr(config, "_bridgelang_videos", None) or []:
         tr.write_line(line)
+    if config.getoption("--sequential"):
+        _sequential_summary(tr, config, records)
     gate = getattr(config, "_bridgelang_gate", None)
     if gate is not None:
         tr.section("bridgelang gate")
         for line in gate:
             tr.write_line(line)
+
+
+def _sequential_summary(tr, config, records) -> None:
+    from bridgelang.analysis import sequential_bench as sb
+
+    plan = sb.read_plan(_run_dir(config))  # written where the cases were collected (the workers, under xdist)
+    tr.section("bridgelang sequential")
+    if plan is None or not plan.comparisons:
+        tr.write_line("sequential: no comparison against none among the cases played")
+        return
+    outcomes = {r.case_id: r.succeeded for r in records}
+    for line in sb.summary_lines(plan, outcomes):
+        tr.write_line(line)

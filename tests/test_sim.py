@@ -89,6 +89,11 @@ def test_scripted_policy_does_the_libero_10_enclosure_tasks(task_id, instruction
     assert rec.status == "ok", rec.error
     assert policy.unsupported == []
     assert rec.success, f"libero_10 t{task_id:02d} i00 failed after {rec.steps} steps"
+    # partial credit on a real two-conjunct goal: one conjunct held before the other, so the episode
+    # was at progress 0.5 in between; both hold at the success step
+    first = rec.goal_first_steps
+    assert len(first) == 2 and all(isinstance(s, int) for s in first), first
+    assert min(first) < max(first) <= rec.first_success_step and rec.progress == rec.progress_max == 1.0
 
 
 def test_a_reused_env_replays_the_same_actions_exactly(goal_env):

@@ -59,10 +59,20 @@ def append_record(path: Path, record: EpisodeRecord) -> None:
     append_line(path, record.to_json())
 
 
-def read_lines(path: Path) -> list[dict]:
+def read_lines(path: Path, *, while_written: bool = False) -> list[dict]:
     """The JSON lines of ``path``. A torn last line (a write cut off by a kill) is skipped with a
-    warning; a corrupt line anywhere else is an error naming the line."""
-    text = Path(path).read_text(encoding="utf-8")
+    warning; a corrupt line anywhere else is an error naming the line. ``while_written``: the
+    file is being appended to (xdist workers): read it under a shared lock, so a line in the
+    middle of being written is never mistaken for a torn one."""
+    if while_written:
+        with open(path, encoding="utf-8") as fh:
+            fcntl.flock(fh, fcntl.LOCK_SH)
+            try:
+                text = fh.read()
+            finally:
+                fcntl.flock(fh, fcntl.LOCK_UN)
+    else:
+        text = Path(path).read_text(encoding="utf-8")
     lines = text.split("\n")
     out = []
     for n, line in enumerate(lines, 1):
