@@ -5,22 +5,30 @@ Every deviation from the canonical text is reported as a ``Finding`` with a stab
     TOO_LONG THINK_REMOVED UNICODE_NORMALISED CODE_FENCE UNTAGGED TAG_CASE PROSE_OUTSIDE
     MISSING_SECTION DUPLICATE_SECTION NESTED_TAG STRAY_TAG TAG_ORDER MISSING_CLOSE WHITESPACE
     ITEM_CASE BAD_ITEM NUMBERING_STYLE ONE_PER_LINE PROSE_STEPS STEP_TIDIED RENUMBERED
-    SUBGOAL_NORMALISED EMPTY_SUBGOAL UNKNOWN_VERB LOOP_RECOVERED
+    SUBGOAL_NORMALISED EMPTY_SUBGOAL UNKNOWN_VERB LOOP_RECOVERED HTML_UNESCAPED INVISIBLE_REMOVED
+    TAG_NAME SECTION_LABEL TABLE_ROWS REMARK_DROPPED
 
 Degenerate output is classified, not passed on as a plan: ``repetition`` (a token loop such as
 the paper's ``bean : black : 1`` repeated until max tokens, or the same steps over and over),
-``truncation`` (the text stops before its subgoals, or inside them, mid-step),
+``truncation`` (the text stops before its subgoals, or inside them, mid-step: on a preposition,
+a bare verb, or a word that begins an object name of the objects section and is none, as in
+``3:place black_bowl on pl``; the complete steps before the cut are kept as ``partial``),
 ``empty_subgoals`` and ``no_plan`` (no tags, and no list, JSON or YAML plan either).
 
-A plan written without tags is read by ``bridgelang.text.untagged``; the subgoals section is split
+A plan written without tags is read by ``bridgelang.text.untagged``; escaped markup, invisible
+characters and section tags named otherwise by ``bridgelang.text.markup``; labels, tables and
+remarks inside the subgoals section by ``bridgelang.text.layout``; the subgoals section is split
 into steps by ``bridgelang.text.steps`` (numbering styles, CJK separators, prose).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import unicodedata
 
+from bridgelang.text.layout import drop_labels, drop_remarks, unroll_tables
+from bridgelang.text.markup import ATTRIBUTES, canonical_tags, remove_invisible, unescape_html
 from bridgelang.text.plan import (
     MAX_TEXT,
     OBJECT_RE,
@@ -35,7 +43,7 @@ from bridgelang.text.plan import (
     plain_words,
     subgoal_verb,
 )
-from bridgelang.text.steps import looks_cut_off, split_steps
+from bridgelang.text.steps import ends_inside_a_name, looks_cut_off, split_steps
 from bridgelang.text.untagged import read_untagged
 
 # A loop: an n-gram repeated REPEAT_MIN times in a row that runs to the end of the text (the
@@ -50,9 +58,9 @@ _CLOSE_SUBGOALS = re.compile(r"(?i)</\s*subgoals\s*>")
 _FENCE = re.compile(r"```[a-zA-Z]*\n?")
 _THINK = re.compile(r"(?is)<think>.*?</think>")
 _CIRCLED = re.compile("[\u2460-\u2473]")  # ① .. ⑳: NFKC would make them bare digits
-_ANY_TAG = re.compile(r"</?\s*[a-zA-Z][\w-]*\s*>")
+_ANY_TAG = re.compile(rf"</?\s*[a-zA-Z][\w-]*{ATTRIBUTES}\s*/?\s*>")
 # tags a model wraps steps in become step breaks; others (<b>, <object>) just vanish
-_STEP_TAG = re.compile(r"(?i)</?\s*(?:subgoals?|steps?|items?|li|objects|relations)\s*>")
+_STEP_TAG = re.compile(rf"(?i)</?\s*(?:sub[_-]?goals?|steps?|items?|li|objects|relations){ATTRIBUTES}\s*/?\s*>")
 
 
 def parse_lenient(text) -> ParseResult:
@@ -96,20 +104,62 @@ def _untagged(text: str, findings: list[Finding]) -> ParseResult:
 
 
 def _with_subgoals(body: str, objects, relations, closed: bool, findings: list[Finding]) -> ParseResult:
-    steps = split_steps(_ANY_TAG.sub(" ", _STEP_TAG.sub("\n", body)))
+    steps = _without_remarks(split_steps(_laid_out(_ANY_TAG.sub(" ", _STEP_TAG.sub("\n", body)), findings)), findings)
     subgoals = tuple(_subgoals(steps, findings))
     if _step_loop([normal_words(p) for p in steps.pieces], closed):
         findings.append(Finding("REPETITION", "the same steps repeated over and over"))
         return ParseResult(None, tuple(findings), "repetition")
-    if not closed and (not steps.pieces or looks_cut_off(steps.pieces[-1])):
-        findings.append(Finding("TRUNCATED", "the subgoals section stops mid-step"))
-        return ParseResult(None, tuple(findings), "truncation")
+    if not closed:
+        cut = _cut_step(steps.pieces, objects, relations)
+        if cut is not None:
+            findings.append(Finding("TRUNCATED", f"the subgoals section stops mid-step{cut}"))
+            complete = tuple(Subgoal(w) for w in map(normal_words, steps.pieces[:-1]) if w)
+            return ParseResult(None, tuple(findings), "truncation", Plan(objects, relations, complete) if complete else None)
     if not subgoals:
         return ParseResult(None, tuple(findings), "empty_subgoals")
     return ParseResult(Plan(objects, relations, subgoals), tuple(findings), None)
 
 
+def _laid_out(body: str, findings: list[Finding]) -> str:
+    body, labelled = drop_labels(body)
+    if labelled:
+        findings.append(Finding("SECTION_LABEL", "a label such as 'Subgoals:' or '**Steps**' inside the section was dropped"))
+    body, tabled = unroll_tables(body)
+    if tabled:
+        findings.append(Finding("TABLE_ROWS", "a markdown table was read one step a row, its header and separator dropped"))
+    return body
+
+
+def _without_remarks(steps, findings: list[Finding]):
+    pieces, dropped = drop_remarks(steps.pieces)
+    if not dropped:
+        return steps
+    findings.append(Finding("REMARK_DROPPED", "sentences of prose among the steps ('These steps complete the task.', "
+                            "'Note: ...') were dropped"))
+    return dataclasses.replace(steps, pieces=tuple(pieces))
+
+
+def _cut_step(pieces, objects, relations) -> str | None:
+    """Why the last step of an unclosed section is cut off (a phrase for the finding), or None
+    when it is complete."""
+    if not pieces:
+        return ""
+    if looks_cut_off(pieces[-1]):
+        return f": {pieces[-1].strip()[:40]!r}"
+    names = {o.name for o in objects} | {r.subject for r in relations} | {r.target for r in relations}
+    fragment = ends_inside_a_name(pieces[-1], names)
+    if fragment:
+        return f": {pieces[-1].strip()[:40]!r} ends in {fragment!r}, which begins an object's name and is none"
+    return None
+
+
 def _normalise(text: str, findings: list[Finding]) -> str:
+    text, unescaped = unescape_html(text)
+    if unescaped:
+        findings.append(Finding("HTML_UNESCAPED", "HTML entities such as '&lt;subgoals&gt;' were decoded"))
+    text, invisible = remove_invisible(text)
+    if invisible:
+        findings.append(Finding("INVISIBLE_REMOVED", "zero-width or soft-hyphen characters were removed"))
     if _THINK.search(text):
         findings.append(Finding("THINK_REMOVED", "a <think> ... </think> block was removed", _THINK.search(text).start()))
         text = _THINK.sub(" ", text)
@@ -122,13 +172,17 @@ def _normalise(text: str, findings: list[Finding]) -> str:
     if _FENCE.search(normal):
         findings.append(Finding("CODE_FENCE", "markdown code fences removed", _FENCE.search(normal).start()))
         normal = _FENCE.sub("\n", normal)
+    normal, renamed = canonical_tags(normal)
+    if renamed:
+        findings.append(Finding("TAG_NAME", f"section tags named otherwise were read as <objects>, <relations>, "
+                                f"<subgoals>: {', '.join(renamed[:4])}"))
     return normal
 
 
 def _window(text: str, findings: list[Finding]) -> str:
     """The first MAX_TEXT characters, or, when the subgoals open beyond them (a long preamble),
     MAX_TEXT characters that end with the subgoals section."""
-    opening = re.search(r"(?i)<\s*subgoals\s*>", text)
+    opening = re.search(r"(?i)<\s*sub[\s_-]?goals?\b[^<>]*>", text)
     if opening is None or opening.start() < MAX_TEXT // 2:
         findings.append(Finding("TOO_LONG", f"{len(text)} characters, parsed the first {MAX_TEXT}"))
         return text[:MAX_TEXT]

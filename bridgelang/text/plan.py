@@ -29,6 +29,9 @@ OBJECT_RE = re.compile(rf"^({NAME}):({NAME}):({COUNT})$")
 RELATION_RE = re.compile(rf"^({NAME}):({NAME}):({NAME})$")
 SUBGOAL_SPLIT = re.compile(r"(?:^|\s)(\d{1,6}):")
 MAX_TEXT = 20_000  # characters parsed; longer output is truncated first (and reported)
+# Characters that render as nothing (zero-width space, ZWNJ, ZWJ, word joiner, BOM, soft hyphen,
+# Mongolian vowel separator): copied into an object name they split it without showing.
+INVISIBLE = "\u200b\u200c\u200d\u2060\ufeff\u00ad\u180e"
 
 
 class PlanError(ValueError):
@@ -94,6 +97,9 @@ class ParseResult:
     plan: Plan | None
     findings: tuple[Finding, ...] = field(default_factory=tuple)
     degenerate: str | None = None  # "repetition", "truncation", "empty_subgoals", "no_plan"
+    # On "truncation" inside the subgoals: the complete steps before the cut, for a reader of the
+    # record. Never a plan to act on: the steps after the cut are missing.
+    partial: Plan | None = None
 
     @property
     def codes(self) -> tuple[str, ...]:
@@ -104,7 +110,8 @@ def plain_words(text: str) -> str:
     """Lower-case words of any script, ``_`` and ``-`` kept, all other punctuation a space:
     ``"Place the bowl on l'assiette."`` -> ``"place the bowl on l assiette"``. Marks (category M)
     stay, so Devanagari or Arabic words are not cut apart."""
-    chars = (c if c in "_- " or unicodedata.category(c)[0] in "LMN" else " " for c in text.lower())
+    chars = ("" if c in INVISIBLE else c if c in "_- " or unicodedata.category(c)[0] in "LMN" else " "
+             for c in text.lower())
     words = [w.strip("-") for w in "".join(chars).split()]
     return " ".join(w for w in words if w and w.strip("_-"))
 

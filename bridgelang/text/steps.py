@@ -1,6 +1,7 @@
 """A subgoals section as models write it, split into one step per clause.
 
-Numbering comes as ``1:``, ``1.``, ``1)``, ``1 -``, ``1、``, ``Step 1:`` or ``Step one:``;
+Numbering comes as ``1:``, ``1.``, ``1)``, ``1 -``, ``1、``, ``Step 1:``, ``Step one:``, ordinals
+with a colon (``First: ... Second: ... Finally: ...``, ``1st:``) or letters (``(a) ... (b) ...``);
 unnumbered steps come one per line, separated by ``;``, ``、`` or ``。``, or as prose: sentences
 and sequence words ("First, grasp the soup. Then place it in the basket."). Each step loses its
 sequence words, a leading "the robot should" / "I will", and parenthetical remarks, and "start by
@@ -15,12 +16,20 @@ from dataclasses import dataclass
 from bridgelang.text.plan import ACTIONS, plain_words, split_numbered
 
 NUMBER_WORDS = ("one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten")
+ORDINALS = ("first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth", "ninth", "tenth")
+ROMAN = ("i", "ii", "iii", "iv", "v", "vi", "vii", "viii", "ix", "x")
 HEADS = tuple(sorted({a.split()[0] for a in ACTIONS}))  # the first word of every known action
 _HEAD = "|".join(HEADS)
 _SUBJECTS = r"(?:the\s+robot|the\s+arm|robot|i|we|you|it)"
 
 _STEP_WORD = re.compile(rf"(?i)\bstep\s+({'|'.join(NUMBER_WORDS)})\b\s*[:.)\-]?\s*")
-_STEP = re.compile(r"(?i)\bstep\s*(\d{1,6})\s*[:.)\-]?\s*")
+_STEP = re.compile(r"(?i)\bstep\s*#?\s*(\d{1,6})\s*[:.)\-]?\s*")
+# "First:", "2nd -", "Finally:" -- only with a colon, a bracket or a spaced dash: "First, grasp"
+# is prose (split by sentences), and "the 2nd shelf" or "first-aid" is no numbering.
+_ORDINAL_MARK = re.compile(
+    rf"(?i)(?:^|(?<=[\s.;,]))(?:(?P<word>{'|'.join(ORDINALS)})(?:ly)?|(?P<digit>\d{{1,2}})(?:st|nd|rd|th)"
+    r"|(?P<then>then|next|finally|lastly|last|after\s+that))(?:\s+step)?(?:\s*[:)]|\s+[-\u2013\u2014](?=\s))\s*")
+_LETTER_MARK = re.compile(r"(?im)(?:(?<=\s)|^)\((?P<paren>[a-j]|[ivx]{1,4})\)\s*|^[ \t]*(?P<line>[a-j])[.)][ \t]+")
 _LINE_NUM = re.compile(r"(?m)^\s*(\d{1,6})\s*[.)\-]\s+")
 _INLINE_NUM = re.compile(r"(?:(?<=\s)|^)(\d{1,6})[.)]\s+")
 _CJK_NUM = re.compile(r"(?:(?<=[\s;,。])|^)(\d{1,6})\s*(?:[、)]|\.(?=[^\W\d]))\s*")  # 1、 1)x 1.x
@@ -29,8 +38,8 @@ _GLUED = re.compile(r"(?<=[;,。.、!?])(?=\d{1,6}:)")
 _CJK_SEP = re.compile(r"[;、。\n]+")
 _SENTENCE_END = re.compile(r"(?<=[^\s.])[.!?]+(?=\s|$)")
 _SEQUENCE_SPLIT = re.compile(
-    rf"(?i),?\s+(?:and\s+)?then\b,?\s*|,\s*(?:after\s+that|afterwards?|next|finally|lastly)\b,?\s*"
-    rf"|,?\s+and\s+(?=(?:{_HEAD})\b)|,\s+(?=(?:{_HEAD})\b)")
+    rf"(?i),?\s+(?:and\s+)?then\b,?\s*|,\s*(?:after\s+that|afterwards?|next|finally|lastly"
+    rf"|(?:second|third|fourth|fifth)(?:ly)?)\b,?\s*|,?\s+(?:and|&)\s+(?=(?:{_HEAD})\b)|,\s+(?=(?:{_HEAD})\b)")
 _LEAD_SEQUENCE = re.compile(
     r"(?i)^(?:first(?:ly)?|second(?:ly)?|third(?:ly)?|fourth(?:ly)?|fifth|next(?!\s+to\b)|then|finally|lastly"
     r"|last|after\s+that|afterwards?|subsequently|to\s+begin|to\s+start|now|and\s+then|and|please)\b(\s*[,:])?\s*")
@@ -69,6 +78,7 @@ def split_steps(body: str) -> Steps:
 
 
 def _restyle_numbers(text: str) -> str:
+    text = _ordinals_as_numbers(_letters_as_numbers(text))
     text = _STEP_WORD.sub(lambda m: f"{NUMBER_WORDS.index(m.group(1).lower()) + 1}:", text)
     text = _STEP.sub(r"\1:", text)
     text = _LINE_NUM.sub(r"\1:", text)
@@ -76,6 +86,38 @@ def _restyle_numbers(text: str) -> str:
     text = _CJK_NUM.sub(r"\1:", text)
     text = _SPACED.sub(r"\1:", text)
     return _GLUED.sub(" ", text)
+
+
+def _ordinals_as_numbers(text: str) -> str:
+    """``First: x Second: y Finally: z`` -> ``1:x 2:y 3:z``, when the first mark is the first
+    step; a ``then``/``finally`` mark takes the number after the one before it."""
+    marks = list(_ORDINAL_MARK.finditer(text))
+    if not marks or _ordinal_value(marks[0]) != 1:
+        return text
+    numbers, last = {}, 0
+    for mark in marks:
+        last = _ordinal_value(mark) or last + 1
+        numbers[mark.start()] = last
+    return _ORDINAL_MARK.sub(lambda m: f" {numbers[m.start()]}:", text)
+
+
+def _ordinal_value(mark) -> int | None:
+    if mark.group("word"):
+        return ORDINALS.index(mark.group("word").lower()) + 1
+    if mark.group("digit"):
+        return int(mark.group("digit"))
+    return None
+
+
+def _letters_as_numbers(text: str) -> str:
+    """``(a) x (b) y`` or ``(i) x (ii) y`` or lines ``a) x`` -> ``1:x 2:y``, only when the marks
+    run a, b, c ... (or i, ii, iii ...) from the first, two at least: a lone "(a)" may be a remark."""
+    marks = list(_LETTER_MARK.finditer(text))
+    letters = [(m.group("paren") or m.group("line")).lower() for m in marks]
+    if len(letters) < 2 or not any(letters == list(order[:len(letters)]) for order in ("abcdefghij", ROMAN)):
+        return text
+    numbers = {m.start(): i for i, m in enumerate(marks, 1)}
+    return _LETTER_MARK.sub(lambda m: f" {numbers[m.start()]}:", text)
 
 
 def _unnumbered(text: str) -> tuple[list[str], bool]:
@@ -125,3 +167,15 @@ def looks_cut_off(piece: str) -> bool:
     if words[-1] in FUNCTION_WORDS:
         return True
     return len(words) == 1 and any(a.startswith(words[0]) for a in HEADS)
+
+
+def ends_inside_a_name(piece: str, names) -> str | None:
+    """The last word of a step when it is a strict beginning of one of ``names`` (the objects
+    section's) and not itself a name: the answer stopped inside that name
+    ("place black_bowl on pl" with ``plate`` an object). None otherwise, and always None with no
+    names to compare: a last word that begins no name ("table") may well be complete."""
+    words = plain_words(piece).split()
+    if not words or words[-1] in names:
+        return None
+    last = words[-1]
+    return last if any(name.startswith(last) and name != last for name in names) else None
