@@ -3,56 +3,47 @@ zero-shot and fine-tuned VLMs write them, each with the clauses cleaning must re
 degenerate class it must get. Matched exactly.
 
     .venv/bin/python -m tests.test_planner_outputs     # size per family and exact-match rate
+    .venv/bin/python -m bridgelang.text.corpus         # match rate per family
 """
 
 from __future__ import annotations
 
-import json
 from collections import Counter
-from pathlib import Path
 
 import pytest
 
-from bridgelang.text.clean import CleanConfig, clean_plan
-from bridgelang.text.lenient import parse_lenient
+from bridgelang.text.corpus import expected, load_corpus, match_rates, rate_table, recovered, recovered_before_cut
 
-CORPUS = Path(__file__).resolve().parents[1] / "fixtures" / "planner_outputs"
 FAMILIES = ("cjk_punctuation", "repeated_subgoals", "stray_tags", "prose", "no_tags", "non_latin",
             "long_outputs", "embedding_dedup", "canonical_variants", "degenerate")
-
-
-def load_corpus(root: Path = CORPUS) -> list[dict]:
-    rows = []
-    for path in sorted(root.glob("*.jsonl")):
-        for line in path.read_text(encoding="utf-8").splitlines():
-            row = json.loads(line)
-            row["family"] = path.stem
-            rows.append(row)
-    return rows
-
-
-def recovered(row: dict):
-    """What the pipeline makes of an entry: its cleaned clauses, or ``degenerate:<class>``."""
-    result = parse_lenient(row["text"])
-    if result.plan is None:
-        return f"degenerate:{result.degenerate}"
-    cleaned = clean_plan(result.plan, CleanConfig(dedup=row.get("dedup", "rules")))
-    return cleaned.split("; ") if cleaned else []
-
-
-def expected(row: dict):
-    return f"degenerate:{row['degenerate']}" if "degenerate" in row else row["clauses"]
-
+# what chat models write that the first ten did not hold (issue 34)
+CHAT_FAMILIES = ("tag_names", "html_escaped", "section_labels", "cut_last_clause", "invisible_chars",
+                 "word_numbering", "trailing_prose")
 
 ROWS = load_corpus()
 
 
 def test_the_corpus_covers_every_family():
     sizes = Counter(r["family"] for r in ROWS)
-    assert set(FAMILIES) <= set(sizes) and len(ROWS) >= 150, sizes
+    assert set(FAMILIES + CHAT_FAMILIES) <= set(sizes) and len(ROWS) >= 250, sizes
     assert all(n >= 10 for n in sizes.values()), sizes
     assert len({r["id"] for r in ROWS}) == len(ROWS)
     assert all(("clauses" in r) != ("degenerate" in r) for r in ROWS)
+    assert all(r["degenerate"] == "truncation" for r in ROWS if "complete_clauses" in r)
+
+
+@pytest.mark.parametrize("row", [r for r in ROWS if "complete_clauses" in r], ids=lambda r: r["id"])
+def test_a_cut_answer_keeps_the_steps_before_its_cut_and_drops_the_fragment(row):
+    assert recovered_before_cut(row) == row["complete_clauses"]
+
+
+def test_every_family_matches_in_full_and_the_rates_are_printed(capsys):
+    rates = match_rates(ROWS)
+    table = rate_table(rates)
+    with capsys.disabled():
+        print("\n" + table)
+    assert set(CHAT_FAMILIES) <= set(rates)
+    assert all(hits == total for hits, total in rates.values()), table
 
 
 @pytest.mark.parametrize("row", [r for r in ROWS if r.get("dedup") != "embedding"], ids=lambda r: r["id"])
