@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import html
 import json
 
 from hypothesis import strategies as st
 
 from bridgelang.text.clean import normal_form
-from bridgelang.text.plan import ACTIONS, Plan, PlanObject, Relation, Subgoal, render
+from bridgelang.text.plan import ACTIONS, INVISIBLE, Plan, PlanObject, Relation, Subgoal, render
+from bridgelang.text.steps import NUMBER_WORDS, ORDINALS, ROMAN
 
 word = st.from_regex(r"[a-z][a-z0-9_]{0,8}", fullmatch=True)
 count = st.one_of(st.integers(0, 99).map(str), st.sampled_from(["many", "some", "several", "few"]))
@@ -140,3 +142,150 @@ def justified_repeats(draw):
     steps = draw(safe_subgoals.filter(lambda s: len({normal_form(x) for x in s}) == len(s) >= 2))
     times = draw(st.integers(2, 3))
     return _tagged(_objects_of(steps, times), _numbered(steps * times)), steps * times
+
+
+# -- what chat models write that the wild families above do not (issue 34) -----------------------
+# Each strategy draws (text, expected): expected is the steps the text must give, or
+# ("truncation", the steps before the cut) for an answer cut inside its last step.
+def _canonical(objects: str, steps, subgoal_tag=("subgoals", "subgoals"), objects_tag=("objects", "objects")) -> str:
+    (s_open, s_close), (o_open, o_close) = subgoal_tag, objects_tag
+    return (f"<{o_open}> {objects} </{o_close}> <relations> </relations> "
+            f"<{s_open}> {_numbered(steps)} </{s_close}>")
+
+
+SUBGOAL_TAGS = [("subgoal", "subgoal"), ("sub_goals", "sub_goals"), ("sub-goals", "sub-goals"), ("Sub-Goals", "Sub-Goals"),
+                ("SubGoals", "SubGoals"), ("sub goals", "sub goals"), ('subgoals type="list"', "subgoals"),
+                ("SUBGOALS", "SUBGOALS"), ('Sub_Goal id="plan"', "Sub_Goal")]
+OBJECTS_TAGS = [("objects", "objects"), ("Objects", "Objects"), ("object", "object"), ('objects format="name:attr:count"', "objects")]
+
+
+@st.composite
+def renamed_tags(draw):
+    steps = draw(safe_subgoals)
+    text = _canonical(_objects_of(steps), steps, draw(st.sampled_from(SUBGOAL_TAGS)), draw(st.sampled_from(OBJECTS_TAGS)))
+    return text, steps
+
+
+@st.composite
+def html_escaped(draw):
+    steps = draw(safe_subgoals)
+    text = _canonical(_objects_of(steps), steps)
+    for _ in range(draw(st.integers(1, 2))):  # escaped once, or twice (&amp;lt;)
+        text = html.escape(text, quote=draw(st.booleans()))
+    return text, steps
+
+
+SECTION_LABELS = ["Subgoals:", "**Steps**", "**Steps:**", "### Plan", "Plan:", "Steps", "__Action plan__", "Here are the subgoals:",
+                  "## Sub-goals", "*Subgoals*:"]
+
+
+@st.composite
+def labelled_sections(draw):
+    steps = draw(safe_subgoals)
+    label = draw(st.sampled_from(SECTION_LABELS))
+    if draw(st.booleans()):  # a markdown table, one row a step
+        header = draw(st.sampled_from(["| # | action |", "| Step | Subgoal |", "|No.|Action|"]))
+        separator = draw(st.sampled_from(["|---|---|", "| :-: | :--- |", "|-|-|"]))
+        rows = [f"| {i} | {s} |" for i, s in enumerate(steps, 1)]
+        body = "\n".join([label, header, separator, *rows])
+    else:
+        body = label + draw(st.sampled_from(["\n", " "]) if label.endswith(":") else st.just("\n")) + _numbered(steps, "{}. ", "\n")
+    return f"<objects> {_objects_of(steps)} </objects> <relations> </relations> <subgoals>\n{body}\n</subgoals>", steps
+
+
+@st.composite
+def cut_answers(draw):
+    """An answer stopped at max tokens with no closing tag: inside the last step's object name
+    (a truncation that keeps the steps before), or right after it (complete, kept)."""
+    steps = draw(safe_subgoals)
+    objects = _objects_of(steps)
+    names = {s.split()[-1] for s in steps}
+    text = f"<objects> {objects} </objects> <relations> </relations> <subgoals> {_numbered(steps)}"
+    last = steps[-1].split()[-1]
+    if len(last) < 2 or not draw(st.booleans()):
+        return text, steps
+    cut = draw(st.integers(1, len(last) - 1))
+    if last[:cut] in names:
+        return text, steps
+    return text[:len(text) - len(last) + cut], ("truncation", steps[:-1])
+
+
+@st.composite
+def invisible_characters(draw):
+    steps = draw(safe_subgoals)
+    text = _canonical(_objects_of(steps), steps)
+    for _ in range(draw(st.integers(1, 8))):
+        i = draw(st.integers(0, len(text)))
+        text = text[:i] + draw(st.sampled_from(INVISIBLE)) + text[i:]
+    return text, steps
+
+
+_ORDINAL_STYLES = {
+    "step_word": lambda i: f"Step {NUMBER_WORDS[i - 1]}: ",
+    "Step_word_dash": lambda i: f"Step {NUMBER_WORDS[i - 1].capitalize()} - ",
+    "ordinal_colon": lambda i: f"{ORDINALS[i - 1].capitalize()}: ",
+    "ordinal_step": lambda i: f"{ORDINALS[i - 1].capitalize()} step: ",
+    "digit_ordinal": lambda i: f"{i}{({1: 'st', 2: 'nd', 3: 'rd'}).get(i, 'th')}: ",
+    "letter": lambda i: f"({'abcdefghij'[i - 1]}) ",
+    "letter_line": lambda i: f"{'abcdefghij'[i - 1]}) ",
+    "roman": lambda i: f"({ROMAN[i - 1]}) ",
+}
+
+
+@st.composite
+def word_numbered(draw):
+    steps = draw(safe_subgoals)
+    style = draw(st.sampled_from([*_ORDINAL_STYLES, "ordinal_comma"]))
+    if style == "ordinal_comma":  # prose: "First, x. Second, y."
+        body = " ".join(f"{ORDINALS[i].capitalize()}, {s}." for i, s in enumerate(steps))
+    else:
+        sep = "\n" if style == "letter_line" else draw(st.sampled_from([" ", "\n"]))
+        body = sep.join(_ORDINAL_STYLES[style](i) + s for i, s in enumerate(steps, 1))
+    return f"<objects> {_objects_of(steps)} </objects> <relations> </relations> <subgoals> {body} </subgoals>", steps
+
+
+REMARKS = ["These steps complete the task.", "Note: be careful with the bowl.", "This completes the task.",
+           "That's it!", "Hope this helps!", "Remember: the gripper must be open.", "By following these steps, the task is done.",
+           "Overall, the plan is short.", "Make sure nothing falls.", "The task is now complete.", "Done."]
+
+
+@st.composite
+def trailing_prose(draw):
+    steps = draw(safe_subgoals)
+    remarks = draw(st.lists(st.sampled_from(REMARKS), min_size=1, max_size=2))
+    glue = draw(st.sampled_from([" ", "\n", ". ", ".\n\n"]))
+    body = _numbered(steps, draw(st.sampled_from(["{}:", "{}. "])), draw(st.sampled_from([" ", "\n"])))
+    return f"<objects> {_objects_of(steps)} </objects> <relations> </relations> <subgoals> {body}{glue}{' '.join(remarks)} </subgoals>", steps
+
+
+CHAT_FAMILIES = {"tag_names": renamed_tags(), "html_escaped": html_escaped(), "section_labels": labelled_sections(),
+                 "cut_last_clause": cut_answers(), "invisible_chars": invisible_characters(), "word_numbering": word_numbered(),
+                 "trailing_prose": trailing_prose()}
+
+
+@st.composite
+def chat_degenerate(draw):
+    """Loops, refusals and empty sections written the chat families' ways: (text, class)."""
+    kind = draw(st.sampled_from(["loop", "steps_loop", "empty", "label_only", "refusal"]))
+    dress = draw(st.sampled_from(["tag_names", "html_escaped", "invisible_chars", "plain"]))
+    open_tag, close_tag = draw(st.sampled_from(SUBGOAL_TAGS)) if dress == "tag_names" else ("subgoals", "subgoals")
+    if kind == "loop":
+        text, want = "<objects> " + "bean : black : 1 " * draw(st.integers(20, 200)), "repetition"
+    elif kind == "steps_loop":
+        step = draw(safe_subgoals)[0]
+        text = f"<objects> x:none:1 </objects> <relations> </relations> <{open_tag}> " + f"1:{step} " * draw(st.integers(12, 40))
+        want = "repetition"
+    elif kind == "empty":
+        text, want = f"<objects> x:none:1 </objects> <relations> </relations> <{open_tag}> </{close_tag}>", "empty_subgoals"
+    elif kind == "label_only":
+        label = draw(st.sampled_from(SECTION_LABELS + REMARKS))
+        text, want = f"<objects> x:none:1 </objects> <relations> </relations> <{open_tag}>\n{label}\n</{close_tag}>", "empty_subgoals"
+    else:
+        text = draw(st.sampled_from(["I'm sorry, but I can't help with that.", "I cannot see the image clearly.",
+                                     "As an AI, I can't control a robot.", "Sure!"]))
+        want = "no_plan"
+    if dress == "html_escaped":
+        text = html.escape(text)
+    if dress == "invisible_chars":
+        text = INVISIBLE[draw(st.integers(0, len(INVISIBLE) - 1))].join(text.split(" ", 3))
+    return text, want

@@ -111,10 +111,12 @@ def _ordinal_value(mark) -> int | None:
 
 def _letters_as_numbers(text: str) -> str:
     """``(a) x (b) y`` or ``(i) x (ii) y`` or lines ``a) x`` -> ``1:x 2:y``, only when the marks
-    run a, b, c ... (or i, ii, iii ...) from the first, two at least: a lone "(a)" may be a remark."""
+    run a, b, c ... (or i, ii, iii ...) from the first, and there are two or the first opens the
+    text: a lone "(a)" inside a step may be a remark."""
     marks = list(_LETTER_MARK.finditer(text))
     letters = [(m.group("paren") or m.group("line")).lower() for m in marks]
-    if len(letters) < 2 or not any(letters == list(order[:len(letters)]) for order in ("abcdefghij", ROMAN)):
+    leads = bool(marks) and not text[:marks[0].start()].strip()  # "(a)" before anything else numbers a step
+    if not (len(letters) >= 2 or leads) or not any(letters == list(order[:len(letters)]) for order in ("abcdefghij", ROMAN)):
         return text
     numbers = {m.start(): i for i, m in enumerate(marks, 1)}
     return _LETTER_MARK.sub(lambda m: f" {numbers[m.start()]}:", text)
