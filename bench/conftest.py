@@ -7,6 +7,7 @@
     pytest bench --resume RUN_ID                 # play only what RUN_ID has not recorded
     pytest bench --shard 1/4                     # the second of four shards (bridgelang merge joins them)
     pytest bench -k libero_goal --sequential     # stop each mode-vs-none comparison once decided
+    pytest bench -k libero_goal --gate --sequential   # and each mode's comparison with its baseline
 
 Each case plays one episode and appends its record to reports/<run-id>/episodes.jsonl. A case
 passes when its episode was played and recorded — a success, a failure or a refusal of the
@@ -17,7 +18,9 @@ With ``--sequential`` the cases are played pair by pair in the sequential paired
 stratified order (``analysis.sequential_bench``); once a comparison of a mode against ``none``
 is decided, its remaining cases are reported as skipped with the decision, never as passed,
 and the verdicts are printed at the end. Every decision is read from the run's store, so it is
-the same with xdist as serially (it may come a few cases later there).
+the same with xdist as serially (it may come a few cases later there). With ``--gate`` too, each
+(suite, mode) is also compared with its recorded baseline in that order, a case is skipped once
+every comparison that needs it is decided, and those decisions gate the run (``analysis.gate``).
 """
 
 from __future__ import annotations
@@ -97,8 +100,9 @@ def pytest_addoption(parser):
     g.addoption("--baselines-dir", default="baselines", help="baselines directory (default: baselines)")
     g.addoption("--reports-dir", default="reports", help="where runs are written (default: reports)")
     g.addoption("--sequential", action="store_true",
-                help="play each (suite, mode) comparison against none in the sequential paired test's order and "
-                     "skip its remaining cases once it is decided (docs/sequential.md)")
+                help="play each (suite, mode) comparison against none (with --gate: and against its baseline, which "
+                     "then gates) in the sequential paired test's order and skip its remaining cases once it is "
+                     "decided (docs/sequential.md)")
     g.addoption("--sequential-alpha", type=float, default=SEQUENTIAL_ALPHA,
                 help=f"--sequential: false-positive rate of 'differs' (default {SEQUENTIAL_ALPHA})")
     g.addoption("--sequential-effect", type=float, default=SEQUENTIAL_EFFECT,
@@ -163,6 +167,9 @@ def _check_sequential(config, bench: BenchConfig) -> None:
         return
     if config.getoption("--shard"):
         raise pytest.UsageError("--sequential decides on the whole run's pairs; it cannot be combined with --shard")
+    if config.getoption("--force-regen"):
+        raise pytest.UsageError("--force-regen writes the baseline from every case of the run, and --sequential "
+                                "skips cases once decided: regenerate without --sequential")
     from bridgelang.analysis import sequential_bench as sb  # scipy: only for sequential runs
     from bridgelang.analysis.sequential import Design
 
@@ -177,7 +184,7 @@ def _check_sequential(config, bench: BenchConfig) -> None:
         raise pytest.UsageError(f"--sequential-effect {effect!r}: expected a difference in success rate in (0, 1) "
                                 f"({exc})") from None
     try:
-        sb.check_options(alpha, effect, bench.modes)
+        sb.check_options(alpha, effect, bench.modes, gated=config.getoption("--gate"))
     except ValueError as exc:
         raise pytest.UsageError(str(exc)) from None
 
@@ -279,12 +286,25 @@ def _plan_sequential(config, items) -> None:
     from bridgelang.analysis import sequential_bench as sb
 
     cases = [c for c in (_case_of(i) for i in items) if c is not None]
+    baseline = _baseline_outcomes(config, cases) if config.getoption("--gate") else {}
     plan = sb.make_plan(cases, config.getoption("--sequential-alpha"), config.getoption("--sequential-effect"),
-                        config.getoption("--sequential-seed"))
+                        config.getoption("--sequential-seed"), baseline)
     rank = {c: n for n, c in enumerate(sb.play_order(cases, plan))}
     items.sort(key=lambda item: rank.get(_case_of(item), len(rank)))
     config._bridgelang_sequential = plan
     sb.write_plan(_run_dir(config), plan)
+
+
+def _baseline_outcomes(config, cases) -> dict:
+    """--gate --sequential: the recorded baseline's outcomes of the run's configuration (its
+    run.json, written by the controller before any worker collects), arm A of the gate's
+    comparisons; a suite without a baseline has none (the gate fails on it at the end)."""
+    meta = read_meta(_run_dir(config))
+    try:
+        return bl.recorded_outcomes(Path(config.getoption("--baselines-dir")), meta, sorted({c.suite for c in cases}),
+                                    config.getoption("--gate-against"))
+    except bl.BaselineError as exc:
+        raise pytest.UsageError(f"--gate --sequential: {exc}") from None
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -345,7 +365,13 @@ def _gate(session, config, run_dir: Path) -> None:
     settings = GateSettings(strict=bool(config.getoption("strict")))
     from bridgelang.analysis.gate import gate_run, save_gate  # scipy and statsmodels: the controller's, at the end
 
-    result = gate_run(run_dir, baselines_dir, settings, force_regen=regen, against=against, write_missing=enforce or regen)
+    plan = None
+    if config.getoption("--sequential"):
+        from bridgelang.analysis import sequential_bench as sb
+
+        plan = sb.read_plan(run_dir)
+    result = gate_run(run_dir, baselines_dir, settings, force_regen=regen, against=against,
+                      write_missing=enforce or regen, sequential=plan)
     save_gate(result, run_dir)
     lines = result.lines()
     if not (enforce or regen):

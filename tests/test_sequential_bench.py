@@ -89,6 +89,7 @@ def test_the_plugin_defaults_are_the_designs():
 
 
 STANDIN_CONFTEST = '''
+import os
 import sys
 sys.path.insert(0, {root!r})
 from bench.conftest import *  # noqa: F401,F403 - the bench plugin itself: options, hooks, fixtures
@@ -98,9 +99,13 @@ from bridgelang.core.record import EpisodeRecord
 from bridgelang.core.store import RECORDS, append_record
 
 
+FAILING_MODES = os.environ.get("STANDIN_FAILING_MODES", "cleaned").split(",")
+
+
 class StandInSession:
-    """A stand-in for BenchSession (no simulator): none and raw succeed, cleaned fails; each
-    record is appended to the run's store as the real session appends it."""
+    """A stand-in for BenchSession (no simulator): every mode succeeds but those that
+    STANDIN_FAILING_MODES names (default: cleaned fails); each record is appended to the run's
+    store as the real session appends it."""
 
     config_hash = "standin"
 
@@ -109,7 +114,7 @@ class StandInSession:
 
     def run(self, case):
         record = EpisodeRecord(case.suite, case.task_id, case.init_state, case.seed, case.mode,
-                               run_id="standin", config_hash=self.config_hash, success=case.mode != "cleaned")
+                               run_id="standin", config_hash=self.config_hash, success=case.mode not in FAILING_MODES)
         append_record(self.records_path, record)
         return record
 
@@ -120,7 +125,7 @@ def bench_session(pytestconfig):
 '''
 
 
-def _bench(tmp_path, run_id, *args):
+def _bench(tmp_path, run_id, *args, failing_modes="cleaned"):
     where = tmp_path / "standin_bench"
     if not where.exists():
         where.mkdir()
@@ -129,8 +134,8 @@ def _bench(tmp_path, run_id, *args):
     cmd = [sys.executable, "-m", "pytest", str(where), "-q", "-rs", "-p", "no:cacheprovider", "--rootdir", str(where),
            "--reports-dir", str(tmp_path / "reports"), "--run-id", run_id, "--suites", "libero_goal",
            "--modes", "none,cleaned,raw", "--episodes", "3", "--plan-cache", "off", *args]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env, cwd=tmp_path)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "STANDIN_FAILING_MODES": failing_modes}
+    return subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=900, env=env, cwd=tmp_path)
 
 
 def _verdicts(out: str) -> list[str]:
@@ -144,10 +149,10 @@ def test_bench_sequential_skips_a_decided_comparisons_cases_serially_and_under_x
     assert "68 passed, 22 skipped" in serial.stdout
     assert serial.stdout.count("sequential: cleaned vs none on libero_goal decided 'differs (B worse)' after 8 pairs") >= 1
     verdicts = _verdicts(serial.stdout)
-    assert verdicts == ["cleaned vs none on libero_goal: differs (B worse): stopped after 8 pairs (0 fixes, 8 breaks); "
-                        "8 of 30 pairs played",
-                        "raw vs none on libero_goal: undecided: stopped after 30 pairs (0 fixes, 0 breaks); "
-                        "30 of 30 pairs played"]
+    assert verdicts == [("cleaned vs none on libero_goal: differs (B worse): stopped after 8 pairs (0 fixes, 8 breaks); "
+                         "8 of 30 pairs played"),
+                        ("raw vs none on libero_goal: undecided: stopped after 30 pairs (0 fixes, 0 breaks); "
+                         "30 of 30 pairs played")]
     records = (tmp_path / "reports" / "serial" / "episodes.jsonl").read_text().splitlines()
     assert len(records) == 68  # a skipped case is never recorded, never passed
     parallel = _bench(tmp_path, "xdist", "--sequential", "-n", "2")

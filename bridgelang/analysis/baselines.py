@@ -77,12 +77,27 @@ class BaselineKey:
 
 def keys_of_run(records: list[EpisodeRecord], meta: RunMeta) -> list[BaselineKey]:
     """One key per suite that the run played: its policy, planner, configured modes and hash."""
+    return keys_of_suites(meta, sorted({r.suite for r in records}))
+
+
+def keys_of_suites(meta: RunMeta, suites) -> list[BaselineKey]:
     try:
         digest, config = meta.require_config()
     except RunMetaError as exc:
         raise BaselineError(str(exc)) from None
-    return [BaselineKey(config.policy, config.planner, tuple(config.modes), s, digest)
-            for s in sorted({r.suite for r in records})]
+    return [BaselineKey(config.policy, config.planner, tuple(config.modes), s, digest) for s in suites]
+
+
+def recorded_outcomes(root: Path, meta: RunMeta, suites, against: str | None = None) -> dict[str, bool]:
+    """Case id -> success of the baseline episodes the gate pairs with a run of ``meta``'s
+    configuration on ``suites`` (before it is played: ``pytest bench --gate --sequential``);
+    a suite without a baseline adds nothing."""
+    out = {}
+    for key in keys_of_suites(meta, suites):
+        path = find_baseline(root, key, against)
+        if path is not None:
+            out.update({r.case_id: r.succeeded for r in baseline_records(read_baseline(path))})
+    return out
 
 
 def baseline_path(root: Path, key: BaselineKey) -> Path:
