@@ -4,6 +4,12 @@
 # The job fails on a significant regression (exact McNemar on paired cases, Holm-corrected,
 # minimum effect 5 points), on an error rate above 2%, and - --strict - on any flipped episode:
 # every reset is seeded from its case, so a deterministic policy replays each case exactly.
+# --sequential plays each mode's comparison with its baseline (and with none) in the sequential
+# paired test's seeded stratified order and stops it once decided: "differs (B worse)" by at least
+# the minimum effect fails, "no difference above 0.1" passes (an identical replay decides it after
+# 44 of 50 pairs per mode), so fewer episodes are played when decided; the cases left are reported
+# as skipped with the decision, never as passed, and --strict gates the flips among the cases
+# played (docs/sequential.md, "pytest bench --gate --sequential").
 # To gate a VLA instead, change --policy/--planner and commit that configuration's baseline first
 # (a missing baseline is written by the first gated run, which fails on purpose); a stochastic
 # policy drops --strict.
@@ -37,7 +43,7 @@ jobs:
         run: make setup
       - name: Play libero_goal and gate it
         run: >
-          .venv/bin/pytest bench -k libero_goal -n 2 --gate --strict
+          .venv/bin/pytest bench -k libero_goal -n 2 --gate --strict --sequential
           --run-id nightly-${{ github.run_id }}
       - name: Report
         if: always()
