@@ -5,10 +5,12 @@ plays the same stand-in with a regression planted or not."""
 
 import json
 import re
+from types import SimpleNamespace
 
 from bridgelang.analysis import sequential_bench as sb
 from bridgelang.analysis.gate import sequential_gate
 from bridgelang.analysis.settings import GateSettings
+from bridgelang.cli.gating import run_gate
 from bridgelang.core.case import Case
 from bridgelang.core.record import EpisodeRecord
 from tests.test_sequential_bench import _bench
@@ -118,6 +120,9 @@ def test_gate_sequential_fails_a_planted_regression_and_passes_a_replay_with_cas
     assert [(c["mode"], c["decision"], c["pairs"], c["regressed"]) for c in seq["comparisons"]] == [
         ("none", "no difference above 0.1", 44, False), ("cleaned", "differs (B worse)", 9, True)]
     assert any(line.startswith("gate: sequential paired test against the recorded baseline") for line in record["lines"])
+    after = SimpleNamespace(run=str(tmp_path / "reports" / "regressed"), baselines=str(tmp_path / "baselines"),
+                            strict=False, against=None, alpha=0.05, min_effect=0.05, max_error_rate=0.02)
+    assert run_gate(after) == 1 and _gate_json(tmp_path, "regressed")["lines"] == record["lines"]  # `bridgelang gate`
 
     replay = _bench(tmp_path, "replay", *args, "--strict", failing_modes="")  # the baseline's own outcomes
     assert replay.returncode == 0, replay.stdout[-3000:] + replay.stderr[-3000:]

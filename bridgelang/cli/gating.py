@@ -39,10 +39,14 @@ def add_parsers(sub) -> None:
 
 def run_gate(args) -> int:
     from bridgelang.analysis.gate import gate_run, save_gate  # scipy: only when gating
+    from bridgelang.analysis.sequential_bench import read_plan
 
     settings = GateSettings(alpha=args.alpha, min_effect=args.min_effect, max_error_rate=args.max_error_rate,
                             strict=args.strict)
-    result = gate_run(Path(args.run), Path(args.baselines), settings, against=args.against)
+    # a --sequential run's plan: its decisions gate as they did in the run, and its skipped cases
+    # never become a baseline
+    result = gate_run(Path(args.run), Path(args.baselines), settings, against=args.against,
+                      sequential=read_plan(Path(args.run)))
     save_gate(result, Path(args.run))
     for line in result.lines():
         print(line)
