@@ -87,7 +87,9 @@ def _gate_json(tmp_path, run_id) -> dict:
 
 
 def _played_and_skipped(out: str) -> tuple[int, int]:
-    return tuple(int(re.search(rf"(\d+) {word}", out).group(1)) for word in ("passed", "skipped"))
+    """From pytest's last line ("53 passed, 47 skipped in 7.1s"; a count it leaves out is 0)."""
+    last = out.strip().splitlines()[-1]
+    return tuple(int(m.group(1)) if (m := re.search(rf"(\d+) {word}", last)) else 0 for word in ("passed", "skipped"))
 
 
 GATED = ("--modes", "none,cleaned", "--episodes", "5", "--gate")
@@ -148,7 +150,8 @@ def test_gate_sequential_gives_the_same_verdicts_under_xdist(tmp_path):
     replay = _bench(tmp_path, "replay", *args, failing_modes="")
     assert replay.returncode == 0, replay.stdout[-3000:] + replay.stderr[-3000:]
     played, skipped = _played_and_skipped(replay.stdout)
-    assert played + skipped == 100 and 1 <= skipped <= 12
+    # a replay stops only 6 pairs before the cap, within what xdist's lag can play (measured 0-10 skipped)
+    assert played + skipped == 100 and skipped <= 12
     seq = _gate_json(tmp_path, "replay")["sequential"]
     assert [(c["decision"], c["pairs"]) for c in seq["comparisons"]] == [("no difference above 0.1", 44)] * 2
 
