@@ -247,3 +247,23 @@ def test_the_recovery_checkpoint_is_a_fine_tune_of_the_shipped_one_on_its_own_re
     assert base["totals"]["equal_to_eval_state"] == recovery["totals"]["equal_to_eval_state"] == 0
     assert recovery["kind"].startswith("recovery") and recovery["learner_weights_sha256"] == shipped
     assert meta["data"]["episodes"] == base["totals"]["kept"] + recovery["totals"]["kept"]
+
+
+def test_the_plan_trained_checkpoint_is_the_positive_control_trained_from_scratch_on_the_default_collection():
+    """Provenance, read from the files: the positive control was trained with the paraphrase-plan
+    instructions (never LIBERO's own sentences), from no initial weights, on the same scenes as the
+    shipped checkpoint (the default collection's config and totals), none of them an evaluation
+    init state; and it is the same network family, read by the pooled text vector."""
+    from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED
+
+    meta = json.loads((NAMED["plan-trained"] / "checkpoint.json").read_text())
+    shipped = json.loads((DEFAULT / "checkpoint.json").read_text())
+    assert meta["train"]["instructions"] == "paraphrase-plan" and shipped["train"].get("instructions", "bare") == "bare"
+    assert meta.get("init") is None and meta["model"]["text_reader"] == "pooled"
+    assert {k: meta["model"][k] for k in shipped["model"]} == shipped["model"]  # the shipped config predates text_reader
+    assert meta["collection"]["config"] == shipped["collection"]["config"]
+    assert {k: meta["collection"]["totals"][k] for k in ("kept", "frames", "equal_to_eval_state")} == \
+        {k: shipped["collection"]["totals"][k] for k in ("kept", "frames", "equal_to_eval_state")}
+    assert meta["collection"]["totals"]["equal_to_eval_state"] == 0
+    # a paraphrase and a paraphrase with its plan per task: twice the shipped checkpoint's texts
+    assert meta["data"]["tasks"] == 2 * shipped["data"]["tasks"]
