@@ -60,6 +60,29 @@ def test_the_summary_counts_what_the_runs_hold(tmp_path):
     assert "1/10 (10.0%)" in text and "<table>" in page.read_text()
 
 
+def test_a_positive_control_says_whether_it_shows_a_benefit_and_that_content_matters(tmp_path):
+    # the fixture's cleaned arm has 1 fix and 2 breaks against none: no benefit; against other_plan
+    # 3 successes to 0 but p = 0.25: content not shown either. Flip 5 more cases to fixes: benefit holds.
+    lang.record_runs(_runs(tmp_path), "control", positive_control=True, out_dir=tmp_path / "runs")
+    entry = lang.summary(lang.read_language_runs(tmp_path / "runs"))["policies"]["control"]
+    checks = entry["positive_control_checks"]
+    assert (checks["benefit"]["holds"], checks["benefit"]["fixes"], checks["benefit"]["breaks"]) == (False, 1, 2)
+    assert (checks["content"]["holds"], checks["content"]["fixes"], checks["content"]["p"]) == (False, 3, 0.25)
+    md, _ = write_language_report(tmp_path / "runs", tmp_path / "language")
+    assert "What a positive control must show" in md.read_text() and "does not hold" in md.read_text()
+
+    arms = [("libero_goal", t, i, 7, "none", t < 2) for t in range(10) for i in range(2)]
+    arms += [("libero_goal", t, i, 7, "cleaned", True) for t in range(10) for i in range(2)]
+    helped = _run(tmp_path / "helped", "arms", arms)
+    lang.record_runs([helped], "helped", positive_control=True, out_dir=tmp_path / "helped-runs")
+    checks = lang.summary(lang.read_language_runs(tmp_path / "helped-runs"))["policies"]["helped"]["positive_control_checks"]
+    assert checks["benefit"]["holds"] is True and checks["benefit"]["fixes"] == 16
+    assert checks["content"]["holds"] is None  # no other_plan arm: not measured, never counted as holding
+    assert "positive_control_checks" not in entry["arms"] and "positive_control_checks" not in lang.summary(
+        {"plain": (dict(lang.read_language_runs(tmp_path / "runs")["control"][0], positive_control=False),
+                   lang.read_language_runs(tmp_path / "runs")["control"][1])})["policies"]["plain"]
+
+
 def test_one_label_is_one_configuration(tmp_path):
     runs = _runs(tmp_path)
     other = RunConfig(policy="learned-state", policy_options={"replan": "3"})

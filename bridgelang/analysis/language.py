@@ -149,6 +149,30 @@ def _pair_rows(name: str, a: str, b: str, records: list) -> list[PairRow]:
     return [r for r in rows if r.paired.n]
 
 
+# what a positive control must show (issue-level claims, checked on the pooled pairs): the plan
+# helps (cleaned against none), and through its content (cleaned against another task's plan)
+POSITIVE_CONTROL_CHECKS = (
+    ("benefit", "cleaned", "none", "cleaned against none: more fixes than breaks, exact McNemar p < 0.05"),
+    ("content", "cleaned", "other_plan", "cleaned against another task's plan: more successes, exact McNemar p < 0.05"),
+)
+CHECK_ALPHA = 0.05
+
+
+def positive_control_checks(records: list[EpisodeRecord]) -> dict:
+    """name -> {"holds": True/False/None (not measured), and the pooled pair's figures}."""
+    arms = main_arms(records)
+    present = {r.mode for r in arms}
+    out = {}
+    for name, a, b, claim in POSITIVE_CONTROL_CHECKS:
+        if not {a, b} <= present:
+            out[name] = {"a": a, "b": b, "claim": claim, "holds": None}
+            continue
+        row = _pair_rows(name, a, b, arms)[0]
+        holds = row.paired.fixes > row.paired.breaks and row.paired.p_value < CHECK_ALPHA
+        out[name] = {"a": a, "b": b, "claim": claim, "holds": holds, **row.record()}
+    return out
+
+
 @dataclass(frozen=True)
 class Probe:
     following: Rate  # reached the instructed task's goal
@@ -190,6 +214,8 @@ def summary(runs: dict[str, tuple[dict, list[EpisodeRecord]]]) -> dict:
                  "arms_by_suite": {f"{row.a}/{row.scope}": row.record() for row in arm_rows(records) if row.scope != "pooled"},
                  "contrasts": {row.name: {"a": row.a, "b": row.b, **row.record()} for row in contrast_rows(records)
                                if row.scope == "pooled"}}
+        if head["positive_control"]:
+            entry["positive_control_checks"] = positive_control_checks(records)
         found = probe(records)
         if found is not None:
             entry["following"] = _rate(found.following)

@@ -48,6 +48,10 @@ def tables(runs: dict) -> list[Table]:
         probes.append([name, _rate(found.following) if found else "not measured",
                        _rate(found.shortcut) if found else "not measured", ", ".join(found.suites) if found else "-",
                        floor.text() if floor else "not measured"])
+    checks = [[_label(head), name, f"{c['a']} vs {c['b']}", c.get("pairs", "-"), c.get("fixes", "-"), c.get("breaks", "-"),
+               f"{c['p']:.3g}" if "p" in c else "-", _holds(c["holds"])]
+              for label, (head, records) in sorted(runs.items()) if head["positive_control"]
+              for name, c in lang.positive_control_checks(records).items()]
     what = "; ".join(f"{n}: {a} against {b} ({why})" for n, a, b, why in lang.CONTRASTS)
     return [
         Table("L1", "Every arm against none on identical cases, the main suites pooled", ARM_HEADERS, arms,
@@ -61,7 +65,15 @@ def tables(runs: dict) -> list[Table]:
               "Probe: scenes made for another task (libero_goal_other_task, the *_task suites), mode none; the "
               "evaluator checks both goals at every step, the policy reads neither."),
         Table("L4", "Every arm against none, per suite", ARM_HEADERS, by_suite),
+        Table("L5", "What a positive control must show", ["policy", "check", "pair", "pairs", "first only",
+                                                          "second only", "McNemar p (exact, two-sided)", "verdict"],
+              checks, "; ".join(f"{n}: {claim}" for n, _, _, claim in lang.POSITIVE_CONTROL_CHECKS)
+              + ". first only: succeeded under the first arm, failed under the second."),
     ]
+
+
+def _holds(holds: bool | None) -> str:
+    return "not measured" if holds is None else ("holds" if holds else "does not hold")
 
 
 def write_language_report(runs_dir: Path = lang.RUNS_DIR, out: Path = Path("baselines/reports/language")) -> tuple[Path, Path]:
