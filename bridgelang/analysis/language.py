@@ -188,11 +188,16 @@ def probe(records: list[EpisodeRecord]) -> Probe | None:
                  tuple(sorted({r.suite for r in played})))
 
 
+def null_replay(records: list[EpisodeRecord]) -> list[EpisodeRecord]:
+    """``none`` on the main suites under every seed but the arms': the noise floor's replay."""
+    arms = main_arms(records)
+    seed = arms[0].seed if arms else None
+    return [r for r in records if r.suite in MAIN_SUITES and r.mode == "none" and r.seed != seed]
+
+
 def null_flips(records: list[EpisodeRecord]):
     """The pooled noise-floor row (``none`` under the arms' seed against another seed), or None."""
-    main = [r for r in records if r.suite in MAIN_SUITES and r.mode == "none"]
-    arms = main_arms(records)
-    replay = [r for r in main if r.seed != (arms[0].seed if arms else None)]
+    arms, replay = main_arms(records), null_replay(records)
     rows = null_floor(arms, replay) if arms and replay else []
     pooled = [row for row in rows if row.suite not in MAIN_SUITES] or rows
     return pooled[0] if pooled else None

@@ -34,6 +34,7 @@ from pathlib import Path
 
 from bridgelang.analysis.sequential import Decision, Design, SequentialPairedTest, stratified_order
 from bridgelang.core.case import Case
+from bridgelang.core.record import counts_as_success
 
 REFERENCE = "none"
 BASELINE = "the baseline"  # arm A of the gate's comparisons: the recorded baseline of the configuration
@@ -203,7 +204,7 @@ def decided_text(comparison: Comparison, decision: Decision) -> str:
 
 def outcomes_of(lines: list[dict]) -> dict[str, bool]:
     """case id -> success as every table counts it (an error is a failure), from the store's lines."""
-    return {d["case_id"]: bool(d.get("success")) and d.get("status", "ok") == "ok" for d in lines}
+    return {d["case_id"]: counts_as_success(d.get("success"), d.get("status", "ok")) for d in lines}
 
 
 def summary_lines(plan: SequentialPlan, outcomes: dict[str, bool]) -> list[str]:

@@ -24,12 +24,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bridgelang.analysis.baselines import baseline_records, read_baseline
-from bridgelang.analysis.language import main_arms, read_language_runs
-from bridgelang.analysis.pairs import outcomes, pair
+from bridgelang.analysis.language import main_arms, null_replay, read_language_runs
+from bridgelang.analysis.pairs import Paired, outcomes, pair
 from bridgelang.analysis.sequential import DIFFERS, Design, run_pairs
 from bridgelang.analysis.sequential_sim import fixed_power, null_comparisons, planted, split
 from bridgelang.analysis.stats import Rate
-from bridgelang.core.case import MAIN_SUITES, mode_order
+from bridgelang.core.case import mode_order
 
 ROOT = Path("baselines")
 SUMMARY = ROOT / "sequential" / "summary.json"
@@ -51,8 +51,8 @@ class Comparison:
     null: bool = False  # nothing changed but the seed or the simulator path: a recorded null pair
 
 
-def fixed_decision(reference: dict, other: dict, alpha: float) -> str:
-    p = pair(reference, other)
+def fixed_decision(p: Paired, alpha: float) -> str:
+    """The fixed design's verdict on two arms' paired outcomes (``analysis.pairs.pair``)."""
     if p.p_value < alpha:
         return "differs (B better)" if p.fixes > p.breaks else "differs (B worse)"
     return "not significant"
@@ -80,8 +80,7 @@ def language(root: Path) -> list[Comparison]:
         none = outcomes(arms, "none")
         out += [Comparison(f"language {label} {m} vs none", none, outcomes(arms, m))
                 for m in mode_order({r.mode for r in arms}) if m != "none"]
-        seed = arms[0].seed if arms else None
-        replay = [r for r in records if r.suite in MAIN_SUITES and r.mode == "none" and r.seed != seed]
+        replay = null_replay(records)
         by_case = {k[:3]: v for k, v in none.items()}
         other = {(r.suite, r.task_id, r.init_state): r.succeeded for r in replay}
         if other:  # a null pair: the same case under another seed
@@ -116,7 +115,7 @@ def compare(comparison: Comparison, alpha: float, effect: float, seed: int) -> d
     decision = run_pairs(comparison.reference, comparison.other, design, seed)
     p = pair(comparison.reference, comparison.other)
     return {"name": comparison.name, "fixed_pairs": len(shared), "sequential_pairs": decision.pairs,
-            "fixed_decision": fixed_decision(comparison.reference, comparison.other, alpha),
+            "fixed_decision": fixed_decision(p, alpha),
             "sequential_decision": decision.label, "fixes": p.fixes, "breaks": p.breaks,
             "mcnemar_p": float(f"{p.p_value:.4g}")}
 

@@ -90,6 +90,7 @@ def run_compare(args) -> int:
 
 def _sequential_line(ref: list, other: list, args) -> str:
     """The sequential test over every shared (case, mode) pair, beside the fixed design's McNemar."""
+    from bridgelang.analysis.pairs import pair
     from bridgelang.analysis.sequential import Design, run_pairs
     from bridgelang.analysis.sequential_summary import fixed_decision
 
@@ -100,7 +101,7 @@ def _sequential_line(ref: list, other: list, args) -> str:
     decision = run_pairs(a, b, design, args.order_seed)
     return (f"sequential (alpha {args.alpha:g}, effect {args.effect:g}, order seed {args.order_seed}): "
             f"{decision.text()}, {n - decision.pairs} of {n} pairs unneeded; "
-            f"fixed design ({n} pairs, exact McNemar): {fixed_decision(a, b, args.alpha)}")
+            f"fixed design ({n} pairs, exact McNemar): {fixed_decision(pair(a, b), args.alpha)}")
 
 
 def run_table(args) -> int:

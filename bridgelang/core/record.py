@@ -47,6 +47,11 @@ def versions() -> dict[str, str]:
     return dict(_versions())
 
 
+def counts_as_success(success, status: str) -> bool:
+    """Success as every table counts it: an episode that ended in an error is a failure."""
+    return bool(success) and status == "ok"
+
+
 @dataclass(frozen=True)
 class TrajectoryFeatures:
     """What the failure-mode labels read (``analysis.failure_modes``), of the episode's last
@@ -147,8 +152,7 @@ class EpisodeRecord:
 
     @property
     def succeeded(self) -> bool:
-        """Success as every table counts it: an episode that ended in an error is a failure."""
-        return bool(self.success) and self.status == "ok"
+        return counts_as_success(self.success, self.status)
 
     @property
     def is_error(self) -> bool:
