@@ -167,7 +167,7 @@ def positive_control_checks(records: list[EpisodeRecord]) -> dict:
         if not {a, b} <= present:
             out[name] = {"a": a, "b": b, "claim": claim, "holds": None}
             continue
-        row = _pair_rows(name, a, b, arms)[0]
+        row = PairRow(name, a, b, "pooled", pair(outcomes(arms, b), outcomes(arms, a)))  # the pooled pair only
         holds = row.paired.fixes > row.paired.breaks and row.paired.p_value < CHECK_ALPHA
         out[name] = {"a": a, "b": b, "claim": claim, "holds": holds, **row.record()}
     return out
