@@ -267,3 +267,26 @@ def test_the_plan_trained_checkpoint_is_the_positive_control_trained_from_scratc
     assert meta["collection"]["totals"]["equal_to_eval_state"] == 0
     # a paraphrase and a paraphrase with its plan per task: twice the shipped checkpoint's texts
     assert meta["data"]["tasks"] == 2 * shipped["data"]["tasks"]
+
+
+def test_the_token_reader_checkpoint_reads_token_states_and_was_trained_like_the_shipped_one():
+    """Provenance, read from the files: the token-level control differs from the shipped checkpoint
+    in how it reads the text (the encoder's token states through attention, not one pooled vector)
+    and in nothing that decides what it learned from: LIBERO's own sentences, from no initial
+    weights, on the same scenes and totals, none an evaluation init state."""
+    from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED, load_checkpoint
+
+    meta = json.loads((NAMED["token-reader"] / "checkpoint.json").read_text())
+    shipped = json.loads((DEFAULT / "checkpoint.json").read_text())
+    assert meta["model"]["text_reader"] == "tokens" and meta["model"]["text_queries"] >= 1
+    assert meta["train"]["instructions"] == "bare" and meta.get("init") is None
+    assert {k: meta["model"][k] for k in shipped["model"]} == shipped["model"]
+    assert {k: meta["train"][k] for k in ("epochs", "batch", "lr", "seed")} == \
+        {k: shipped["train"][k] for k in ("epochs", "batch", "lr", "seed")}
+    assert meta["collection"]["config"] == shipped["collection"]["config"]
+    assert meta["collection"]["totals"]["equal_to_eval_state"] == 0
+    assert {k: meta["data"][k] for k in ("episodes", "frames", "tasks")} == \
+        {k: shipped["data"][k] for k in ("episodes", "frames", "tasks")}
+    net, loaded = load_checkpoint(NAMED["token-reader"])
+    assert loaded["model"]["text_reader"] == "tokens"
+    assert sum(p.numel() for p in net.parameters()) == meta["parameters"]
