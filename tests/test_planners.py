@@ -214,6 +214,29 @@ def test_concurrent_requests_are_queued_and_none_crashes_the_server(client, fram
     assert client.models.list().data[0].id == "tiny"
 
 
+def test_the_queue_admits_max_queue_requests_then_answers_429_and_frees_a_place_when_one_ends():
+    from contextlib import ExitStack
+
+    from bridgelang.serve.planner import MAX_QUEUE, Backend, RequestError
+
+    backend = Backend(lambda: "a stand-in planner", max_queue=3)
+    with ExitStack() as in_server:
+        for _ in range(3):
+            in_server.enter_context(backend.admitted())
+        with pytest.raises(RequestError) as full:
+            in_server.enter_context(backend.admitted())
+    assert full.value.status == 429 and full.value.body()["error"]["code"] == "queue_full"
+    assert "3 requests are already in the server" in str(full.value)
+    with pytest.raises(ZeroDivisionError), backend.admitted():  # a request that fails...
+        1 / 0
+    with ExitStack() as in_server:  # ...and the three that ended gave their places back
+        for _ in range(3):
+            in_server.enter_context(backend.admitted())
+    assert MAX_QUEUE >= 32  # benchmarks/server_load.py's 32 concurrent clients fit under the default
+    with pytest.raises(ValueError, match="max_queue must be >= 1, got 0"):
+        Backend(lambda: None, max_queue=0)
+
+
 def test_the_server_answers_503_while_the_model_loads(tiny_model, frame):
     import openai
     proc, url = start_server(tiny_model, wait=False)  # listening, the model still loading

@@ -16,7 +16,7 @@ from bridgelang.planners import PLANNERS
 from bridgelang.planners.cache import PlanCache
 from bridgelang.planners.frames import FrameCache
 from bridgelang.runner.planning import first_frames, plan_agreement
-from bridgelang.serve.planner import serve
+from bridgelang.serve.planner import MAX_QUEUE, serve
 from bridgelang.text.plan import parses_strictly
 
 
@@ -39,7 +39,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--port", type=int, default=8000)
     p.add_argument("--model-name", default="planner", help="the model id the server reports")
     p.add_argument("--max-body-mb", type=int, default=32, help="larger request bodies get 413 (default 32)")
-    p.add_argument("--max-queue", type=int, default=16, help="requests waiting for the backend before 429 (default 16)")
+    p.add_argument("--max-queue", type=int, default=MAX_QUEUE,
+                   help=f"requests in the server at once (running or waiting) before 429 (default {MAX_QUEUE})")
     planner_args(p)
 
 
@@ -74,6 +75,8 @@ def run_plan(args) -> int:
 
 def run_serve_planner(args) -> int:
     PLANNERS.check(args.planner)  # a wrong name fails now; the model itself loads while the server answers 503
+    if args.max_queue < 1:
+        raise ValueError(f"--max-queue must be >= 1, got {args.max_queue}")
     print(f"serving planner {args.planner} as model {args.model_name!r} on http://{args.host}:{args.port}/v1 "
           f"(503 until it has loaded)", flush=True)
     serve(lambda: build_planner(args), args.host, args.port, args.model_name,

@@ -16,13 +16,18 @@ the protocol the official ``openai`` client, vLLM's and SGLang's docs use:
   malformed request, 404 for an unknown model, 413 for a body over ``max_body_bytes`` (read in
   chunks, so a huge image never sits in memory), 429 when the queue is full, 503 while the model
   loads, 500 when the backend fails.
-- The backend is not assumed thread-safe: requests wait, at most ``max_queue`` of them, and run
-  one at a time.
+- The backend is not assumed thread-safe: requests run one at a time, and at most ``max_queue``
+  of them are in the server at once (running or waiting), counted before they take a worker
+  thread, so the bound holds however many threads the server has. The default, 64, lets 32
+  concurrent clients (several bench machines, each with the ``openai`` planner's 4 requests in
+  flight; ``benchmarks/server_load.py`` drives 32) wait their turn with room to spare, and still
+  answers a flood with an immediate 429 instead of letting it wait for minutes.
 - ``GET /health`` (503 until the model is loaded) and ``GET /v1/models`` answer too.
 """
 
 import base64
 import binascii
+import contextlib
 import io
 import json
 import re
@@ -35,7 +40,7 @@ from bridgelang.planners.result import Completion
 
 TASK_LINE = re.compile(r"Task:\s*(.*?)\s*(?:\n|$)")
 MAX_BODY_BYTES = 32 * 1024 * 1024  # a 224x224 PNG frame is ~150 KB; 32 MB is any sane image
-MAX_QUEUE = 16
+MAX_QUEUE = 64  # requests in the server at once; why 64: the module's docstring
 # options a chat server may be sent that change what it writes: rejected unless at their default
 UNSUPPORTED = {"top_p": 1, "n": 1, "presence_penalty": 0, "frequency_penalty": 0, "logprobs": False,
                "top_logprobs": None, "tools": None, "response_format": None, "logit_bias": None}
@@ -144,11 +149,13 @@ def complete(planner, image, task: str, options: dict) -> tuple[Completion, str]
 
 class Backend:
     """The planner, loaded in the background (503 until then), called one request at a time with
-    at most ``max_queue`` waiting."""
+    at most ``max_queue`` requests in the server."""
 
     def __init__(self, factory, max_queue: int = MAX_QUEUE):
-        self.planner, self.error = None, None
-        self._lock, self._slots = threading.Lock(), threading.BoundedSemaphore(max_queue)
+        if int(max_queue) < 1:
+            raise ValueError(f"max_queue must be >= 1, got {max_queue}")
+        self.planner, self.error, self.max_queue = None, None, int(max_queue)
+        self._lock, self._slots = threading.Lock(), threading.BoundedSemaphore(self.max_queue)
         self._loaded = threading.Event()
         threading.Thread(target=self._load, args=(factory,), daemon=True).start()
 
@@ -170,15 +177,22 @@ class Backend:
                                code="model_load_failed")
         return self.planner
 
-    def run(self, fn):
+    @contextlib.contextmanager
+    def admitted(self):
+        """A place in the queue for one request, held until it is answered; 429 when none is free.
+        Taken in the event loop, before the request waits for a worker thread."""
         if not self._slots.acquire(blocking=False):
-            raise RequestError(429, "too many requests are waiting; retry later", kind="rate_limit_error",
-                               code="queue_full")
+            raise RequestError(429, f"{self.max_queue} requests are already in the server; retry later",
+                               kind="rate_limit_error", code="queue_full")
         try:
-            with self._lock:
-                return fn(self.ready())
+            yield
         finally:
             self._slots.release()
+
+    def run(self, fn):
+        """``fn(planner)``, one request at a time (called in a worker thread, once admitted)."""
+        with self._lock:
+            return fn(self.ready())
 
 
 def make_app(factory, model_name: str = "planner", max_body_bytes: int = MAX_BODY_BYTES, max_queue: int = MAX_QUEUE):
@@ -215,7 +229,8 @@ def make_app(factory, model_name: str = "planner", max_body_bytes: int = MAX_BOD
             planner = backend.ready()
             image, task = parse_request(body)
             options = generation_options(body, can_sample=hasattr(planner, "chat"))
-            done, unit = await run_in_threadpool(backend.run, lambda p: complete(p, image, task, options))
+            with backend.admitted():
+                done, unit = await run_in_threadpool(backend.run, lambda p: complete(p, image, task, options))
         except RequestError as exc:
             return error(exc)
         reply = _reply(done, unit, model_name)
