@@ -364,7 +364,7 @@ def batch_sizes(server: Server, kind: str) -> dict:
         return {}
     port = server.proc.args[server.proc.args.index("--port") + 1]
     with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=10) as r:
-        return {int(k): v for k, v in json.loads(r.read())["batch_sizes"].items()}
+        return dict(sorted((int(k), v) for k, v in json.loads(r.read())["batch_sizes"].items()))
 
 
 # -- the report -------------------------------------------------------------------------------
