@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup bench test bench-all clean openvla-venv
+.PHONY: setup bench test test-browser bench-all clean openvla-venv
 
 setup: $(STAMP)
 
@@ -36,6 +36,10 @@ bench: setup
 # start a bench of their own need both); about 10 minutes on 2 cores
 test: setup
 	MUJOCO_GL=egl $(BIN)/pytest tests -n 2
+
+# The reports rendered in headless Chromium (Debian's chromium package; .ci/run installs it): fails without it
+test-browser: setup
+	$(BIN)/pytest tests/test_report_browser.py -m browser
 
 # OpenVLA's own model code (openvla-local on a real checkpoint, deploy.py) loads only under its pins:
 # transformers 4.40.1, tokenizers 0.19.1, timm 0.9.16. A venv of its own beside .venv, with the simulator

@@ -15,7 +15,8 @@ runtime.pin_threads()
 runtime.headless()
 
 OPT_IN = {"weights": "needs real model weights", "gpu": "needs a GPU",
-          "slow": "plays every LIBERO-PRO perturbation suite (minutes)"}
+          "slow": "plays every LIBERO-PRO perturbation suite (minutes)",
+          "browser": "renders reports in headless Chromium (`make test-browser`, which CI runs)"}
 
 
 THIRD_PARTY_ENV = "BRIDGELANG_THIRD_PARTY"
@@ -33,10 +34,19 @@ def third_party_dir(config):
     return config.getoption("--third-party") or os.environ.get(THIRD_PARTY_ENV) or None
 
 
+SELECTED_BY_M = {"browser"}  # `-m browser` opts in too (`make test-browser`): then a missing Chromium fails the test
+
+
+def opted_in(config, marker: str) -> bool:
+    expr = config.getoption("-m") or ""
+    chosen = marker in SELECTED_BY_M and marker in expr.split() and f"not {marker}" not in expr
+    return bool(config.getoption(f"--run-{marker}") or chosen)
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         for marker, why in OPT_IN.items():
-            if marker in item.keywords and not config.getoption(f"--run-{marker}"):
+            if marker in item.keywords and not opted_in(config, marker):
                 item.add_marker(pytest.mark.skip(reason=f"{why}: opt in with --run-{marker}"))
         if "third_party" in item.keywords and not third_party_dir(config):
             why = f"needs other projects' own code: --third-party DIR or ${THIRD_PARTY_ENV}"

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bridgelang.analysis.gate import gate_run, save_gate
 from bridgelang.core.record import EpisodeRecord
 from bridgelang.cot.build import BuildConfig, Builder
 from bridgelang.cot.readers import BridgeRawReader
@@ -51,7 +52,8 @@ def run_config(config=CONFIG) -> RunConfig:
     return RunConfig.from_record(config)
 
 
-def write_run(root: Path, run_id: str, outcome, config=CONFIG, tasks=range(10), inits=range(10), status=lambda *k: "ok"):
+def write_run(root: Path, run_id: str, outcome, config=CONFIG, tasks=range(10), inits=range(10), status=lambda *k: "ok",
+              seed: int = 7):
     """A run directory like `pytest bench` writes: outcome(task, init, mode) -> success."""
     run = root / run_id
     run.mkdir(parents=True)
@@ -63,10 +65,32 @@ def write_run(root: Path, run_id: str, outcome, config=CONFIG, tasks=range(10), 
         for i in inits:
             for mode in config["modes"]:
                 st = status(t, i, mode)
-                lines.append(record(run_id=run_id, task_id=t, init_state=i, mode=mode, success=outcome(t, i, mode) and st == "ok",
-                                    status=st, steps=100, planner="scene").to_json())
+                lines.append(record(run_id=run_id, task_id=t, init_state=i, seed=seed, mode=mode,
+                                    success=outcome(t, i, mode) and st == "ok", status=st, steps=100, planner="scene").to_json())
     (run / "episodes.jsonl").write_text("\n".join(lines) + "\n")
     return run
+
+
+FLIPPED_VIDEO = "libero_goal-t00-i00-s7-cleaned"  # the one flipped case of gated_runs' `flips` with a replay video
+
+
+def gated_runs(root: Path) -> list[Path]:
+    """Two stand-in runs, each gated (gate.json) against a stand-in baseline, to be reported together:
+    ``flips`` (none and cleaned; 21 episodes flipped against its baseline, FLIPPED_VIDEO with a video)
+    and ``replay-s8`` (none under seed 8, the noise floor's replay; nothing flipped)."""
+    baselines, s8 = root / "gate-baselines", {**CONFIG, "modes": ["none"], "seeds": [8]}
+    def usual(t, i, m):
+        return t != 3
+    gate_run(write_run(root / "bases", "base", usual), baselines)  # no baseline yet: these write them
+    gate_run(write_run(root / "bases", "base-s8", usual, config=s8, seed=8), baselines)
+    def flipped(t, i, m):
+        return usual(t, i, m) != ((m == "cleaned" and t in (0, 1)) or (m == "none" and (t, i) == (3, 0)))
+    flips = write_run(root, "flips", flipped)
+    (flips / "videos.jsonl").write_text(json.dumps({"case_id": FLIPPED_VIDEO, "video": f"videos/{FLIPPED_VIDEO}.mp4"}) + "\n")
+    replay = write_run(root, "replay-s8", usual, config=s8, seed=8)
+    for run in (flips, replay):
+        save_gate(gate_run(run, baselines), run)
+    return [flips, replay]
 
 
 def play(env, policy, *, max_steps: int, protocol=None, instruct=None, on_step=None, **case) -> EpisodeRecord:

@@ -7,13 +7,24 @@ rates and the null-flip floor, each from the committed language runs (``analysis
 
 from __future__ import annotations
 
-import html
 import json
 from pathlib import Path
 
+from tabulate import tabulate
+
 from bridgelang.analysis import language as lang
 from bridgelang.analysis.pairs import Paired
-from bridgelang.analysis.report import CSS, Table
+from bridgelang.analysis.report import Table
+from bridgelang.analysis.report_page import (
+    Section,
+    esc,
+    html_page,
+    html_table,
+    markdown_page,
+    md_collapsible,
+    written_by,
+)
+from bridgelang.analysis.report_provenance import report_commit
 from bridgelang.analysis.stats import Rate
 
 ARM_HEADERS = ["policy", "arm", "scope", "pairs", "none", "arm rate", "fixes", "breaks", "McNemar p (exact, two-sided)"]
@@ -76,21 +87,32 @@ def _holds(holds: bool | None) -> str:
     return "not measured" if holds is None else ("holds" if holds else "does not hold")
 
 
+SOURCE_HEADERS = ["policy", "run", "played at commit", "config hash", "episodes"]
+
+
+def sources_section(runs: dict) -> Section:
+    """The language runs each row was recorded from, as a table; the same as JSON behind a collapsed element."""
+    sources = {label: [{k: s.get(k) for k in ("run_id", "commit", "config_hash", "episodes")} for s in head["sources"]]
+               for label, (head, _) in runs.items()}
+    rows = [[label, s["run_id"], s["commit"], s["config_hash"], s["episodes"]]
+            for label, found in sorted(sources.items()) for s in found]
+    block = json.dumps(sources, indent=2)
+    html = html_table(SOURCE_HEADERS, rows) + (f"<details><summary>The same as JSON</summary><pre>{esc(block)}</pre>"
+                                               "</details>")
+    md = tabulate(rows, headers=SOURCE_HEADERS, tablefmt="github") + "\n\n" + md_collapsible(
+        "The same as JSON", f"```json\n{block}\n```")
+    return Section("runs", "Runs", html, md)
+
+
 def write_language_report(runs_dir: Path = lang.RUNS_DIR, out: Path = Path("baselines/reports/language")) -> tuple[Path, Path]:
     """``out.md`` and ``out.html`` from the language runs."""
     runs = lang.read_language_runs(runs_dir)
-    tabs = [t for t in tables(runs) if t.rows]
-    sources = {label: [{k: s.get(k) for k in ("run_id", "commit", "config_hash", "episodes")} for s in head["sources"]]
-               for label, (head, _) in runs.items()}
-    block = json.dumps(sources, indent=2)
+    sections = [t.section() for t in tables(runs) if t.rows] + [sources_section(runs)]
     title = "bridgelang language table: " + ", ".join(sorted(runs))
+    written_md, written_html = written_by("bridgelang language report", report_commit())
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    md = "\n\n".join([f"# {title}", *(t.markdown() for t in tabs), "### Runs", "```json\n" + block + "\n```"]) + "\n"
-    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{CSS}</style>"
-            f"</head><body><h1>{html.escape(title)}</h1>{''.join(t.html() for t in tabs)}"
-            f"<section id='runs'><h3>Runs</h3><pre>{html.escape(block)}</pre></section></body></html>\n")
     md_path, html_path = out.with_suffix(".md"), out.with_suffix(".html")
-    md_path.write_text(md)
-    html_path.write_text(page)
+    md_path.write_text(markdown_page(title, [written_md], sections))
+    html_path.write_text(html_page(title, [written_html], sections))
     return md_path, html_path

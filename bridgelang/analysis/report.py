@@ -5,17 +5,18 @@ Tables follow the paper's layouts: T1 overall by suite (none vs cleaned), T2 sem
 (when several planners ran). Each of our cells is rate, 95% Wilson interval and n; the paper's
 numbers sit in their own column group, labelled published, and are never mixed with ours.
 Then the asymmetry check, its noise floor, plan executability against fixes and breaks, failure modes,
-partial credit (mean progress beside the rate, where the records have it), per-task rates, the gate's verdict if one ran, and the
-run's versions and config.
+partial credit (mean progress beside the rate, where the records have it), per-task rates, replay videos, one
+section per gated run (its verdict, every flipped episode linked to its record and video), the plots, and the runs'
+commits, config hashes and versions (the full config behind a collapsed element). The page opens with a table of
+contents (``report_page``).
 """
 
 from __future__ import annotations
 
 import base64
-import html
-import json
 import os
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 from tabulate import tabulate
@@ -37,16 +38,20 @@ from bridgelang.analysis.pairs import (
     split_null,
     success_rate,
 )
+from bridgelang.analysis.report_gate import flipped_records, gate_section, read_gate, records_section
+from bridgelang.analysis.report_page import Section, collapsible, esc, html_page, html_table, markdown_page, written_by
+from bridgelang.analysis.report_provenance import provenance_section, report_commit
 from bridgelang.analysis.stats import Mean
 from bridgelang.analysis.summary import modes_of, suites_of
 from bridgelang.core.run import RunMeta
 from bridgelang.core.store import read_run
 
-LAYOUTS = {  # table -> (title, our modes in row order)
+LAYOUTS = {  # table -> (title, our modes in row order); T2 and T3 need one of their own arms beyond cleaned
     "T1": ("Overall performance by suite", ("none", "cleaned")),
     "T2": ("Semantic controls: cleaned subgoals vs length-matched strings", ("cleaned", "random", "common_action")),
     "T3": ("Composition: cleaned vs full three-part text vs raw subgoals", ("cleaned", "full", "raw")),
 }
+SHARED_ROW = {"T2": "cleaned", "T3": "cleaned"}  # a row T1 shows already: alone it is no table of its own
 POOLED = "all (pooled)"
 
 
@@ -58,16 +63,14 @@ class Table:
     rows: list[list[str]]
     note: str = ""
 
-    def markdown(self) -> str:
-        text = f"### {self.key}. {self.title}\n\n" + tabulate(self.rows, headers=self.headers, tablefmt="github")
-        return text + (f"\n\n{self.note}" if self.note else "")
+    def section(self) -> Section:
+        note = f"<p class='note'>{esc(self.note)}</p>" if self.note else ""
+        md = tabulate(self.rows, headers=self.headers, tablefmt="github") + (f"\n\n{self.note}" if self.note else "")
+        return Section(self.key, f"{self.key}. {self.title}", html_table(self.headers, self.rows) + note, md)
 
-    def html(self) -> str:
-        head = "".join(f"<th>{html.escape(h)}</th>" for h in self.headers)
-        body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>" for row in self.rows)
-        note = f"<p class='note'>{html.escape(self.note)}</p>" if self.note else ""
-        return (f"<section id='{self.key}'><h3>{self.key}. {html.escape(self.title)}</h3>"
-                f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>{note}</section>")
+    def markdown(self) -> str:
+        section = self.section()
+        return f"### {section.title}\n\n{section.markdown}"
 
 
 def _cell(records: list) -> str:
@@ -84,7 +87,7 @@ def paper_table(key: str, records: list, published: dict, planners: list[str] | 
         title, modes = LAYOUTS[key]
         rows_by = [("mode", m) for m in modes if any(r.mode == m for r in records)]
         chosen = records
-    if not rows_by:
+    if not [v for _, v in rows_by if v != SHARED_ROW.get(key)]:
         return None
     paper_suites = [s for s in suites if s in published["suites"]]
     pooled = len(suites) > 1
@@ -257,11 +260,6 @@ def probe_table(records: list) -> Table | None:
                  "The evaluator checks both BDDL goals after every step; the policy reads neither.")
 
 
-def gate_lines(run_dir: Path) -> list[str] | None:
-    path = run_dir / "gate.json"
-    return json.loads(path.read_text())["lines"] if path.exists() else None
-
-
 def build_tables(records: list, published: dict) -> list[Table]:
     """The paper's tables and the asymmetry check on the arms' seeds; a ``none`` replay under
     another seed is kept out of them and measures the noise floor."""
@@ -277,20 +275,31 @@ def build_tables(records: list, published: dict) -> list[Table]:
     return [t for t in tables if t is not None]
 
 
-def load_runs(run_dirs: list[Path], suites: list[str] | None = None) -> tuple[list, list]:
-    """The runs' records (only ``suites`` when given) and their run.json metadata."""
-    records, metas = [], []
-    for run_dir in run_dirs:
-        meta, run = read_run(run_dir, need_meta=False)
-        for r in run:  # videos are indexed relative to their run: resolve them for any output folder
-            r.video = str(Path(run_dir) / r.video) if r.video else None
-        records += run
-        metas.append(meta or RunMeta(run_id=Path(run_dir).name))
-    if suites:
-        records = [r for r in records if r.suite in suites]
-    if not records:
+@dataclass
+class ReportedRun:
+    dir: Path
+    meta: RunMeta
+    records: list
+    gate: dict | None  # gate.json, when the run was gated
+
+    @property
+    def by_case(self) -> dict:
+        return {r.case_id: r for r in self.records}
+
+
+def load_runs(run_dirs: list[Path], suites: list[str] | None = None) -> list[ReportedRun]:
+    """The runs' records (only ``suites`` when given), run.json metadata and gate verdicts."""
+    runs = []
+    for run_dir in map(Path, run_dirs):
+        meta, records = read_run(run_dir, need_meta=False)
+        for r in records:  # videos are indexed relative to their run: resolve them for any output folder
+            r.video = str(run_dir / r.video) if r.video else None
+        if suites:
+            records = [r for r in records if r.suite in suites]
+        runs.append(ReportedRun(run_dir, meta or RunMeta(run_id=run_dir.name), records, read_gate(run_dir)))
+    if not any(run.records for run in runs):
         raise ValueError(f"no episodes in {', '.join(map(str, run_dirs))}" + (f" for suites {suites}" if suites else ""))
-    return records, metas
+    return runs
 
 
 def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_dir: Path = bl.DEFAULT_DIR,
@@ -299,60 +308,49 @@ def write_report(run_dirs: list[Path], out_dir: Path | None = None, baselines_di
     run_dirs = [Path(d) for d in run_dirs]
     out_dir = Path(out_dir or run_dirs[0])
     out_dir.mkdir(parents=True, exist_ok=True)
-    records, metas = load_runs(run_dirs, suites)
-    published = bl.published_tables(baselines_dir)
-    tables = build_tables(records, published)
-    plots = report_plots.make_plots(records, out_dir)
-    gates = [g for g in (gate_lines(d) for d in run_dirs) if g]
-    title = f"bridgelang report: {', '.join(m.run_id for m in metas)}"
-    label = summary.labels(records)
-    videos = [(r.case_id, os.path.relpath(r.video, out_dir), r.succeeded) for r in sorted(records, key=lambda r: r.case)
-              if r.video]
-    md = _markdown(title, label, tables, plots, gates, metas, records, videos)
-    page = _html(title, label, tables, plots, gates, metas, records, videos)
+    runs = load_runs(run_dirs, suites)
+    records = [r for run in runs for r in run.records]
+    tables = build_tables(records, bl.published_tables(baselines_dir))
+    plots = report_plots.make_plots(split_null(records)[0], out_dir)  # the tables' arms: a none replay is no arm
+    title = f"bridgelang report: {', '.join(run.meta.run_id for run in runs)}"
+    gated = [(run.meta.run_id, run.gate, run.by_case) for run in runs if run.gate]
+    video = partial(_video_href, out_dir=out_dir)
+    sections = ([t.section() for t in tables] + _video_sections(records, video)
+                + [gate_section(run_id, gate, by_case, video) for run_id, gate, by_case in gated]
+                + [_plot_section(plots), records_section(flipped_records(gated)), provenance_section(runs)])
+    sections = [s for s in sections if s is not None]
+    label, (written_md, written_html) = f"{summary.labels(records)}. {len(records)} episodes.", written_by(
+        "bridgelang report", report_commit())
     md_path, html_path = out_dir / "report.md", out_dir / "report.html"
-    md_path.write_text(md)
-    html_path.write_text(page)
+    md_path.write_text(markdown_page(title, [label, written_md], sections))
+    html_path.write_text(html_page(title, [f"<p>{esc(label)}</p>", written_html], sections))
     return md_path, html_path
 
 
-def _meta_block(metas: list, records: list) -> str:
-    versions = sorted({json.dumps(r.versions, sort_keys=True) for r in records})
-    keys = ("run_id", "commit", "config", "config_hash", "seeding", "sim", "failure_mode_thresholds", "args")
-    return json.dumps({"runs": [{k: m.to_dict()[k] for k in keys} for m in metas],
-                       "versions": [json.loads(v) for v in versions]}, indent=2, default=str)
+def _video_href(record, out_dir: Path) -> str | None:
+    return os.path.relpath(record.video, out_dir) if record.video else None
 
 
-def _markdown(title, label, tables, plots, gates, metas, records, videos) -> str:
-    parts = [f"# {title}", f"{label}. {len(records)} episodes."]
-    parts += [t.markdown() for t in tables]
-    if videos:
-        parts.append("### Replay videos\n\n" + "\n".join(f"- [{case}]({path}) ({'success' if ok else 'failure'})"
-                                                        for case, path, ok in videos))
-    for g in gates:
-        parts.append("### Gate\n\n" + "\n".join(f"- {line}" for line in g))
-    parts += [f"![{name}]({path.name})" for name, path in plots.items()]
-    parts.append("### Versions and config\n\n```json\n" + _meta_block(metas, records) + "\n```")
-    return "\n\n".join(parts) + "\n"
+def _video_sections(records: list, video_href) -> list[Section]:
+    videos = [(r.case_id, video_href(r), r.succeeded) for r in sorted(records, key=lambda r: r.case) if r.video]
+    if not videos:
+        return []
+    items = "".join(f"<li><a href='{esc(path)}'>{esc(case)}</a> ({'success' if ok else 'failure'})</li>"
+                    for case, path, ok in videos)
+    md = "\n".join(f"- [{case}]({path}) ({'success' if ok else 'failure'})" for case, path, ok in videos)
+    summary_line = f"{len(videos)} video{'s' if len(videos) > 1 else ''}"
+    return [Section("videos", "Replay videos", collapsible(summary_line, f"<ul>{items}</ul>", len(videos)), md)]
 
 
-CSS = ("body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;margin:.5em 0}"
-       "td,th{border:1px solid #bbb;padding:3px 6px;font-size:13px}th{background:#eee}.note{font-size:12px;color:#555}"
-       "img{max-width:100%;border:1px solid #ddd;margin:.5em 0}pre{background:#f6f6f6;padding:1em;font-size:12px}")
+PLOT_CAPTIONS = {"suite_rates": "Success by suite and mode, 95% Wilson whiskers",
+                 "fix_break": "Fixes and breaks of each mode against none on identical cases",
+                 "failure_modes": "Failure modes of the failed episodes, by mode"}
 
 
-def _html(title, label, tables, plots, gates, metas, records, videos) -> str:
-    body = [f"<h1>{html.escape(title)}</h1>", f"<p>{html.escape(label)}. {len(records)} episodes.</p>"]
-    body += [t.html() for t in tables]
-    if videos:
-        body.append("<section id='videos'><h3>Replay videos</h3><ul>" + "".join(
-            f"<li><a href='{html.escape(path)}'>{html.escape(case)}</a> ({'success' if ok else 'failure'})</li>"
-            for case, path, ok in videos) + "</ul></section>")
-    for g in gates:
-        body.append("<section id='gate'><h3>Gate</h3><ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in g) + "</ul></section>")
-    for name, path in plots.items():  # embedded: the file opens anywhere on its own
-        data = base64.b64encode(path.read_bytes()).decode()
-        body.append(f"<figure id='plot-{name}'><img alt='{name}' src='data:image/png;base64,{data}'></figure>")
-    body.append(f"<section id='versions'><h3>Versions and config</h3><pre>{html.escape(_meta_block(metas, records))}</pre></section>")
-    return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-            f"<style>{CSS}</style></head><body>{''.join(body)}</body></html>\n")
+def _plot_section(plots: dict) -> Section:
+    figures = "".join(  # embedded: the file opens anywhere on its own
+        f"<figure id='plot-{name}'><img alt='{esc(PLOT_CAPTIONS.get(name, name))}' "
+        f"src='data:image/png;base64,{base64.b64encode(path.read_bytes()).decode()}'>"
+        f"<figcaption>{esc(PLOT_CAPTIONS.get(name, name))}</figcaption></figure>" for name, path in plots.items())
+    md = "\n\n".join(f"![{PLOT_CAPTIONS.get(name, name)}]({path.name})" for name, path in plots.items())  # beside report.md
+    return Section("plots", "Plots", f"<div class='figures'>{figures}</div>", md)

@@ -75,7 +75,7 @@ def _fix_break(plt, records, modes, path: Path) -> Path:
 
 
 def _failure_bars(plt, records, modes, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(modes)), 3.5))
+    fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(modes)) + 1.4, 3.5))  # + the legend's column
     bottom = [0] * len(modes)
     for fm in FAILURE_MODES:
         counts = [failure_counts([r for r in records if r.mode == m]).get(fm, 0) for m in modes]
@@ -84,12 +84,12 @@ def _failure_bars(plt, records, modes, path: Path) -> Path:
     ax.set_ylabel("failed episodes")
     ax.yaxis.get_major_locator().set_params(integer=True)
     ax.set_title("Failure modes by fusion mode")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)  # beside the axes: over no bar
     return _save(plt, fig, path)
 
 
 def _save(plt, fig, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, bbox_inches="tight")  # tight: a legend outside the axes stays in the picture
     plt.close(fig)
     return path

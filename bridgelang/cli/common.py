@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
+from bridgelang.core.store import git_commit
 from bridgelang.envs.protocol import DEFAULT_SIM, SIM_PATHS
 from bridgelang.planners import PLANNERS
 from bridgelang.runner.config import key_values
@@ -20,6 +22,14 @@ def add(sub, name: str, help: str, func, **kw) -> argparse.ArgumentParser:  # no
     p = sub.add_parser(name, help=help, description=help, formatter_class=formatter, **kw)
     p.set_defaults(func=func)
     return p
+
+
+def warn_if_dirty() -> None:
+    """A report names the commit that wrote it: one to be committed is written from a clean tree."""
+    commit = git_commit()
+    if commit and commit.endswith("+dirty"):
+        print(f"note: written at commit {commit} (uncommitted changes): commit them and write it again before "
+              "committing the report", file=sys.stderr)
 
 
 def planner_args(p) -> None:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from bridgelang.analysis.baselines import update_from_run
 from bridgelang.analysis.settings import GateSettings
-from bridgelang.cli.common import add, suites_list
+from bridgelang.cli.common import add, suites_list, warn_if_dirty
 
 
 def add_parsers(sub) -> None:
@@ -66,4 +66,5 @@ def run_report(args) -> int:
     suites = suites_list(args.suites) if args.suites else None
     md, page = write_report([Path(r) for r in args.runs], Path(args.out) if args.out else None, Path(args.baselines), suites)
     print(f"wrote {md} and {page}")
+    warn_if_dirty()
     return 0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bridgelang.cli.common import add
+from bridgelang.cli.common import add, warn_if_dirty
 
 
 def add_parsers(sub) -> None:
@@ -43,4 +43,5 @@ def run_report(args) -> int:
 
     md, page = write_language_report(Path(args.runs), Path(args.out))
     print(f"wrote {md} and {page}")
+    warn_if_dirty()
     return 0
