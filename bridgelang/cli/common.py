@@ -28,8 +28,8 @@ def warn_if_dirty() -> None:
     """A report names the commit that wrote it: one to be committed is written from a clean tree."""
     commit = git_commit()
     if commit and commit.endswith("+dirty"):
-        print(f"note: written at commit {commit} (uncommitted changes): commit them and write it again before "
-              "committing the report", file=sys.stderr)
+        print(f"note: the report names commit {commit} (uncommitted changes): commit them and write it again "
+              "before committing the report", file=sys.stderr)
 
 
 def planner_args(p) -> None:

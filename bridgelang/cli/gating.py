@@ -64,7 +64,7 @@ def run_report(args) -> int:
     from bridgelang.analysis.report import write_report
 
     suites = suites_list(args.suites) if args.suites else None
+    warn_if_dirty()  # before writing: the commit the report names
     md, page = write_report([Path(r) for r in args.runs], Path(args.out) if args.out else None, Path(args.baselines), suites)
     print(f"wrote {md} and {page}")
-    warn_if_dirty()
     return 0

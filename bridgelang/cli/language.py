@@ -41,7 +41,7 @@ def run_summary(args) -> int:
 def run_report(args) -> int:
     from bridgelang.analysis.language_report import write_language_report
 
+    warn_if_dirty()  # before writing: the commit the report names
     md, page = write_language_report(Path(args.runs), Path(args.out))
     print(f"wrote {md} and {page}")
-    warn_if_dirty()
     return 0
