@@ -20,8 +20,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Self
 from urllib.request import urlopen
 
 from PIL import Image
@@ -55,7 +57,7 @@ class Chromium:
                                 "install it with `apt-get install -y --no-install-recommends chromium`")
         self.timeout, self._id, self.events = timeout, 0, []
 
-    def __enter__(self) -> Chromium:
+    def __enter__(self) -> Self:
         self._profile = tempfile.mkdtemp(prefix="bridgelang-chromium-")
         self._proc = subprocess.Popen(
             [self.executable, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--no-first-run",
@@ -64,14 +66,15 @@ class Chromium:
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         browser_ws = self._devtools_url()
         port = re.search(r":(\d+)/", browser_ws)[1]
-        self._ws = connect(self._page_target(port), max_size=None, open_timeout=self.timeout)
+        self._stack = ExitStack()
+        self._ws = self._stack.enter_context(connect(self._page_target(port), max_size=None, open_timeout=self.timeout))
         for domain in ("Page", "Runtime", "Log", "Network"):
             self.send(f"{domain}.enable")
         return self
 
     def __exit__(self, *exc) -> None:
         try:
-            self._ws.close()
+            self._stack.close()
         finally:
             self._proc.terminate()
             try:

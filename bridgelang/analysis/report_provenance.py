@@ -43,7 +43,7 @@ RUN_HEADERS = ["run", "played at commit", "config hash", "policy", "planner", "s
 
 
 def version_rows(runs: list) -> tuple[list[str], list[list]]:
-    """Package -> version, one column per distinct set of versions (the runs it holds in its header)."""
+    """One row per distinct set of package versions (the runs that played under it), one column per package."""
     sets: dict[str, list[str]] = {}
     for run in runs:
         for versions in sorted({json.dumps(r.versions, sort_keys=True) for r in run.records}):
@@ -51,11 +51,8 @@ def version_rows(runs: list) -> tuple[list[str], list[list]]:
     parsed = [(json.loads(v), ids) for v, ids in sets.items()]
     packages = sorted({p for v, _ in parsed for p in v})
     if not packages:
-        return ["package", "version"], [["not recorded", "-"]]
-    if len(parsed) == 1:
-        return ["package", "version"], [[p, parsed[0][0].get(p, "-")] for p in packages]
-    headers = ["package"] + [f"version in {', '.join(ids)}" for _, ids in parsed]
-    return headers, [[p] + [v.get(p, "-") for v, _ in parsed] for p in packages]
+        return ["versions of runs", "packages"], [[", ".join(ids), "not recorded"] for _, ids in parsed]
+    return ["versions of runs", *packages], [[", ".join(ids), *(v.get(p, "-") for p in packages)] for v, ids in parsed]
 
 
 def meta_json(runs: list) -> str:
