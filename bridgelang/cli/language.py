@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bridgelang.cli.common import add
+from bridgelang.cli.common import add, warn_if_dirty
 
 
 def add_parsers(sub) -> None:
@@ -41,6 +41,7 @@ def run_summary(args) -> int:
 def run_report(args) -> int:
     from bridgelang.analysis.language_report import write_language_report
 
+    warn_if_dirty()  # before writing: the commit the report names
     md, page = write_language_report(Path(args.runs), Path(args.out))
     print(f"wrote {md} and {page}")
     return 0
