@@ -8,6 +8,7 @@
     pytest bench --shard 1/4                     # the second of four shards (bridgelang merge joins them)
     pytest bench -k libero_goal --sequential     # stop each mode-vs-none comparison once decided
     pytest bench -k libero_goal --gate --sequential   # and each mode's comparison with its baseline
+    pytest bench --suites libero_10 --delivery append,sequenced --detector oracle,stall   # the plan step by step
 
 Each case plays one episode and appends its record to reports/<run-id>/episodes.jsonl. A case
 passes when its episode was played and recorded — a success, a failure or a refusal of the
@@ -79,6 +80,16 @@ def pytest_addoption(parser):
     g.addoption("--modes", default="none,cleaned",
                 help="fusion modes, comma-separated; 'paper' (the paper's six) and 'all' (the ten) name sets "
                      "(default: none,cleaned)")
+    g.addoption("--delivery", default="append",
+                help="how a plan reaches the policy, comma-separated: append (the paper's: once, fused), sequenced (one "
+                     "subgoal at a time), sequenced_task (the task sentence and the current subgoal); none and blank "
+                     "are played once, appended (default: append; docs/sequenced.md)")
+    g.addoption("--detector", default="oracle",
+                help="sequenced deliveries: what says a subgoal is done, comma-separated: oracle (the privileged "
+                     "scene), stall (the hand's stall, non-privileged) (default: oracle)")
+    g.addoption("--sequencing-option", action="append", default=[], metavar="KEY=VALUE",
+                help="sequenced deliveries, repeatable: hold_steps, stall_window, stall_distance, stall_angle, stall_gripper, "
+                     "on_stall (advance or replan), replan_after (steps; 0: never), max_plans")
     g.addoption("--episodes", type=int, default=DEFAULT_EPISODES, help="init states 0..N-1 (default 5)")
     g.addoption("--init-states", default="", help="explicit init states, e.g. 0,3,7 (overrides --episodes)")
     g.addoption("--seeds", default=str(DEFAULT_SEED), help="seeds, e.g. 7,8,9 (default 7)")
@@ -124,6 +135,8 @@ def _bench_config(config) -> BenchConfig:
                 planner=o("--planner"), protocol=o("--protocol"), sim=o("--sim"),
                 planner_options=key_values(o("--planner-option")),
                 policy_options=key_values(o("--policy-option"), "--policy-option"),
+                delivery=o("--delivery"), detector=o("--detector"),
+                sequencing=key_values(o("--sequencing-option"), "--sequencing-option"),
             )
         except (UnknownNameError, ValueError) as exc:
             raise pytest.UsageError(str(exc)) from None

@@ -69,13 +69,15 @@ def write_run(root: Path, run_id: str, outcome, config=CONFIG, tasks=range(10), 
     return run
 
 
-def play(env, policy, *, max_steps: int, protocol=None, instruct=None, on_step=None, **case) -> EpisodeRecord:
+def play(env, policy, *, max_steps: int, protocol=None, instruct=None, on_step=None, planner_backend=None,
+         sequencing=None, **case) -> EpisodeRecord:
     """One episode through the runner's loop on ``env``, as a record: ``case`` names its fields
-    (``instruction`` is what the policy is told when nothing instructs it)."""
+    (``instruction`` is what the policy is told when nothing instructs it); a sequenced arm's
+    ``mode`` needs the ``planner_backend`` and the ``sequencing`` options."""
     rec = record(max_steps=max_steps, **case)
     told = case.get("instruction", rec.task)
     instruction, outcome = run_episode(env, policy, rec.case, told, max_steps, protocol or get_protocol("openvla"),
-                                       instruct, on_step)
+                                       instruct, on_step, planner=planner_backend, sequencing=sequencing)
     return dataclasses.replace(rec, **fields_of(instruction), **fields_of(outcome))
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 from tabulate import tabulate
 
 from bridgelang.analysis import baselines as bl
+from bridgelang.analysis import delivery
 from bridgelang.analysis import language as lang
 from bridgelang.analysis import report_plots, summary
 from bridgelang.analysis.executability import executability_rows
@@ -162,6 +163,15 @@ def null_table(rows: list) -> Table:
                       "seed change; a break or fix count is read against this floor.")
 
 
+def delivery_table(records: list, null: dict) -> Table | None:
+    """The plan appended against delivered subgoal by subgoal (``analysis.delivery``)."""
+    rows = delivery.table_rows(delivery.delivery_rows(records), null)
+    if not rows:
+        return None
+    return Table("S", "Delivery: the plan appended once against one subgoal at a time, on identical cases",
+                 delivery.HEADERS, rows, delivery.NOTE)
+
+
 def executability_table(records: list) -> Table | None:
     rows = []
     for row in executability_rows(records):
@@ -272,6 +282,7 @@ def build_tables(records: list, published: dict) -> list[Table]:
     if len(planners) > 1:
         tables.append(paper_table("T4", records, published, planners))
     tables += [asymmetry_table(records, {row.suite: row for row in floor}, published), null_table(floor) if floor else None,
+               delivery_table(records, {row.suite: row for row in floor}),
                contrast_table(records), probe_table(records), executability_table(records), failure_table(records),
                progress_table(records), per_task_table(records)]
     return [t for t in tables if t is not None]

@@ -1,9 +1,15 @@
-"""A case: one episode's identity — suite, task, init state, seed and fusion mode.
+"""A case: one episode's identity — suite, task, init state, seed and arm.
 
 Its id is the pytest id (``libero_goal-t03-i07-s7-cleaned``), the key of its record in the
 store, and what ``-k``, ``--resume``, ``merge`` and ``replay`` select by. Two arms are paired on
 the case without its mode (``pair_key``); the scene is seeded from the same four values, so
 every mode of a case sees the same scene.
+
+A case's ``mode`` is its arm (``Arm``): the fusion mode, and, when the plan is delivered one
+subgoal at a time instead of appended once, the delivery and the detector that says a subgoal
+is done after a dash (``cleaned-sequenced_oracle``). Every table, pairing and baseline keys on
+``mode``, so a sequenced arm is an arm of its own; the paper's appended delivery keeps the bare
+mode name, and with it every case id and baseline recorded before deliveries existed.
 """
 
 from __future__ import annotations
@@ -22,7 +28,79 @@ PAPER_MODES = ("none", "cleaned", "raw", "full", "random", "common_action")
 CONTROL_MODES = ("blank", "shuffled", "other_plan", "subgoals_only")
 MODES = PAPER_MODES + CONTROL_MODES
 
-_ID = re.compile(r"^(?P<suite>[A-Za-z0-9_.]+)-t(?P<task>\d+)-i(?P<init>\d+)-s(?P<seed>-?\d+)-(?P<mode>[a-z_]+)$")
+# How the plan reaches the policy: appended once (the paper's), or one subgoal at a time, alone
+# or after the task sentence (runner.sequencing)...
+DELIVERIES = ("append", "sequenced", "sequenced_task")
+# ... and, for the sequenced ones, what says a subgoal is done: the privileged scene (oracle) or
+# the hand's stall (non-privileged)
+DETECTORS = ("oracle", "stall")
+SEQUENCED_MODES = ("cleaned",)  # the modes whose plan is a list of cleaned subgoals to deliver one by one
+PLANLESS = ("none", "blank")  # no plan, so nothing to sequence: played once, appended
+
+_ID = re.compile(r"^(?P<suite>[A-Za-z0-9_.]+)-t(?P<task>\d+)-i(?P<init>\d+)-s(?P<seed>-?\d+)-(?P<mode>[a-z_]+(?:-[a-z_]+)?)$")
+
+
+@dataclass(frozen=True)
+class Arm:
+    """What one arm delivers: a fusion mode, how its plan reaches the policy, and (sequenced)
+    what says a subgoal is done. ``name`` is the case's and record's ``mode``."""
+
+    mode: str
+    delivery: str = "append"
+    detector: str | None = None
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"unknown fusion mode {self.mode!r}; available: {', '.join(MODES)}")
+        if self.delivery not in DELIVERIES:
+            raise ValueError(f"unknown delivery {self.delivery!r}; available: {', '.join(DELIVERIES)}")
+        if self.delivery == "append":
+            if self.detector is not None:
+                raise ValueError(f"delivery append takes no detector, got {self.detector!r}")
+            return
+        if self.mode not in SEQUENCED_MODES:
+            raise ValueError(f"delivery {self.delivery} gives the policy the cleaned plan's subgoals one at a time: it "
+                             f"applies to mode {', '.join(SEQUENCED_MODES)}, not {self.mode!r}")
+        if self.detector not in DETECTORS:
+            raise ValueError(f"delivery {self.delivery} needs a detector, one of {', '.join(DETECTORS)}; "
+                             f"got {self.detector!r}")
+
+    @property
+    def sequenced(self) -> bool:
+        return self.delivery != "append"
+
+    @property
+    def name(self) -> str:
+        return self.mode if not self.sequenced else f"{self.mode}-{self.delivery}_{self.detector}"
+
+    @classmethod
+    def parse(cls, name: str) -> "Arm":
+        """``cleaned`` -> Arm("cleaned"); ``cleaned-sequenced_task_oracle`` -> Arm("cleaned",
+        "sequenced_task", "oracle"); anything else is refused with what is expected."""
+        mode, dash, rest = name.partition("-")
+        if not dash:
+            return cls(mode)
+        delivery, _, detector = rest.rpartition("_")
+        if delivery not in DELIVERIES[1:] or detector not in DETECTORS:
+            raise ValueError(f"not an arm: {name!r}; expected MODE or MODE-DELIVERY_DETECTOR with DELIVERY one of "
+                             f"{', '.join(DELIVERIES[1:])} and DETECTOR one of {', '.join(DETECTORS)}, "
+                             "e.g. cleaned-sequenced_oracle")
+        return cls(mode, delivery, detector)
+
+
+def arms(modes, deliveries=("append",), detectors=("oracle",)) -> tuple[str, ...]:
+    """The arms of ``modes`` under ``deliveries``: each plan mode once per delivery (and per
+    detector for a sequenced one). ``none`` and ``blank`` have no plan to deliver, so they are
+    played once, appended, whatever the deliveries; a plan mode that cannot be sequenced under
+    a sequenced delivery is refused (``Arm``)."""
+    out = []
+    for mode in modes:
+        if mode in PLANLESS:
+            out.append(mode)
+            continue
+        for delivery in deliveries:
+            out += [Arm(mode).name] if delivery == "append" else [Arm(mode, delivery, d).name for d in detectors]
+    return tuple(dict.fromkeys(out))
 
 
 @dataclass(frozen=True, order=True)
@@ -50,11 +128,16 @@ class Case:
     def scene_seed(self) -> int:
         return scene_seed(*self.pair_key)
 
+    @property
+    def arm(self) -> Arm:
+        return Arm.parse(self.mode)
+
     @classmethod
     def parse(cls, case_id: str) -> "Case":
         m = _ID.match(case_id.strip())
         if not m:
-            raise ValueError(f"not a case id: {case_id!r}; expected SUITE-tNN-iNN-sSEED-MODE, e.g. libero_goal-t03-i07-s7-none")
+            raise ValueError(f"not a case id: {case_id!r}; expected SUITE-tNN-iNN-sSEED-MODE, e.g. libero_goal-t03-i07-s7-none "
+                             "or libero_10-t00-i00-s7-cleaned-sequenced_oracle")
         return cls(m["suite"], int(m["task"]), int(m["init"]), int(m["seed"]), m["mode"])
 
 
@@ -80,6 +163,11 @@ def suite_order(suites) -> list[str]:
 
 
 def mode_order(modes) -> list[str]:
-    """Modes in the tables' order (none first), unknown ones after, sorted."""
+    """Modes in the tables' order (none first), each fusion mode's sequenced arms right after it,
+    unknown ones after, sorted."""
     present = set(modes)
-    return [m for m in MODES if m in present] + sorted(present - set(MODES))
+    known = [m for m in MODES if m in present]
+    sequenced = sorted(m for m in present - set(MODES) if m.partition("-")[0] in MODES)
+    placed = [a for m in known for a in [m, *(s for s in sequenced if s.partition("-")[0] == m)]]
+    orphans = [s for s in sequenced if s not in placed]  # a sequenced arm played without its appended mode
+    return placed + orphans + sorted(present - set(MODES) - set(sequenced))

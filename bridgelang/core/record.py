@@ -73,6 +73,44 @@ class TrajectoryFeatures:
         return cls(**data)
 
 
+@dataclass(frozen=True)
+class SequencedLog:
+    """What a sequenced arm's episode did with its plan (``runner.sequencing``): every planner
+    call, every instruction the policy was given and from which step, every subgoal counted done.
+
+    ``plans``: one dict per planner call, the first frame's first: ``step`` (actions taken
+    before it), ``trigger``, ``latency_s`` (the planner's own figure; a cache hit's is the stored
+    one), ``wall_s``, ``cached``, ``status``, ``raw``, ``cleaned``, ``subgoals``, ``error``.
+    ``instructions``: ``step`` (the first action taken under it), ``text``, ``plan`` and
+    ``subgoal`` (indices into ``plans`` and its subgoals), ``reason`` ("start", "done", "stall",
+    "replan"), ``via`` ("start", "set_instruction" or "reset": how the policy was told).
+    ``done``: ``step``, ``plan``, ``subgoal``, ``text``, ``by`` (the detector)."""
+
+    delivery: str  # core.case.DELIVERIES
+    detector: str  # core.case.DETECTORS
+    detector_kind: str  # "oracle" (reads the privileged scene) or "non-privileged"
+    options: dict = field(default_factory=dict)  # runner.sequencing.SequencingOptions, filled in
+    plans: list = field(default_factory=list)
+    instructions: list = field(default_factory=list)
+    done: list = field(default_factory=list)
+    note: str | None = None  # why sequencing stopped early or never started (no usable plan)
+
+    @property
+    def planner_calls(self) -> int:
+        return len(self.plans)
+
+    @property
+    def replans(self) -> int:
+        return max(len(self.plans) - 1, 0)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "SequencedLog":
+        unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ValueError(f"sequenced log with unknown fields {sorted(unknown)}; expected those of SequencedLog")
+        return cls(**data)
+
+
 @dataclass
 class EpisodeRecord:
     """One played episode. Fields are only ever added."""
@@ -124,8 +162,12 @@ class EpisodeRecord:
     plan_executable: float | None = None  # cleaned clauses the grammar grounds in the first frame (grounding.executable)
     plan_unexecutable: list = field(default_factory=list)  # why each other clause does not ground
     plan_task_id: int | None = None  # the task the plan was made for: another task of the suite in mode other_plan
+    plan_latency_s: float | None = None  # the first plan's latency, the planner's own figure (a cache hit's: the stored one)
     # features of the trajectory's tail for the failure-mode labels (analysis.failure_modes)
     trajectory: TrajectoryFeatures | None = None
+    # a sequenced arm's plan calls, instruction changes and subgoals done; None for an appended one
+    # (``instruction`` above is then the first instruction the policy was given)
+    sequenced: SequencedLog | None = None
     plan_s: float = 0.0
     policy_s: float = 0.0
     sim_s: float = 0.0
@@ -141,6 +183,8 @@ class EpisodeRecord:
         self.case_id = self.case_id or self.case.id
         if isinstance(self.trajectory, dict):
             self.trajectory = TrajectoryFeatures.from_dict(self.trajectory)
+        if isinstance(self.sequenced, dict):
+            self.sequenced = SequencedLog.from_dict(self.sequenced)
 
     @property
     def case(self) -> Case:
@@ -149,6 +193,14 @@ class EpisodeRecord:
     @property
     def pair_key(self) -> tuple[str, int, int, int]:
         return self.case.pair_key
+
+    @property
+    def planner_calls(self) -> int:
+        """Planner calls the episode made: a sequenced arm's replans included, one for an
+        appended plan, none for a mode without a plan."""
+        if self.sequenced is not None:
+            return self.sequenced.planner_calls
+        return int(self.plan_status is not None)
 
     @property
     def succeeded(self) -> bool:

@@ -70,6 +70,9 @@ class Policy(Protocol):
 
     def reset(self, instruction: str, seed: int, *, suite: str = "") -> None: ...
 
+    # optional: ``set_instruction(instruction)``, a new instruction mid-episode without a reset (a
+    # sequenced arm's next subgoal); a policy without it is reset with the new instruction instead
+
     def act(self, obs) -> np.ndarray: ...
 
     def close(self) -> None: ...
@@ -85,6 +88,9 @@ class IdlePolicy:
         pass
 
     def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
+        pass
+
+    def set_instruction(self, instruction: str) -> None:
         pass
 
     def act(self, obs) -> np.ndarray:

@@ -143,6 +143,9 @@ class StandinImagePolicy:
     def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
         self._instruction, self._key = instruction, f"{base_suite(suite)}_no_noops" if suite else None
 
+    def set_instruction(self, instruction: str) -> None:
+        self._instruction = instruction
+
     def act(self, obs) -> np.ndarray:
         image = openvla_image(obs.images["agentview"], center_crop=self.center_crop)
         return openvla_gripper_to_env(self.act_batch([{"image": image, "instruction": self._instruction,

@@ -6,8 +6,8 @@ fails at collection with the valid names, before any simulator starts. Options a
 into the backend's options dataclass (``bridgelang.options``) and kept with their defaults
 filled in. The config hash names exactly what makes two runs' episodes comparable: policy and
 the options that change what it does, planner likewise, what a policy's server said it hosts,
-the protocol (seeding rule included), the simulator path and the simulator packages'
-versions. Options at their default and transport-only options (an address, a timeout) are not
+the protocol (seeding rule included), the simulator path, the simulator packages' versions
+and the sequenced arms' options (``runner.sequencing``). Options at their default and transport-only options (an address, a timeout) are not
 in it, so spelling out a default, or serving the same model on another port, is the same
 configuration. Resuming, merging and baselines are keyed by it.
 """
@@ -21,7 +21,7 @@ import time
 from dataclasses import asdict, dataclass, field
 
 from bridgelang import options as opts
-from bridgelang.core.case import DEFAULT_SEED, MAIN_SUITES, Case
+from bridgelang.core.case import DEFAULT_SEED, DELIVERIES, DETECTORS, MAIN_SUITES, Arm, Case, arms
 from bridgelang.core.record import SIMULATOR_PACKAGES, versions
 from bridgelang.core.run import CaseSelection, Resumed, RunMeta, record_differences
 from bridgelang.core.store import git_commit
@@ -29,6 +29,8 @@ from bridgelang.envs.protocol import DEFAULT_SIM, check_sim, get_protocol
 from bridgelang.envs.suites import N_INIT_STATES, check_suite
 from bridgelang.planners import PLANNERS
 from bridgelang.policies import POLICIES
+from bridgelang.registry import check_name
+from bridgelang.runner.sequencing import SequencingOptions, sequencing_options
 from bridgelang.text.fuse import PLAN_MODES, check_modes
 
 DEFAULT_EPISODES = 5
@@ -51,6 +53,7 @@ class RunConfig:
     simulator: dict = field(default_factory=simulator_versions)
     sim: str = DEFAULT_SIM  # the simulator path (envs.protocol.SIM_PATHS)
     served: dict = field(default_factory=dict)  # what the policy's server said it hosts (``with_served``)
+    sequencing: dict = field(default_factory=dict)  # the sequenced arms' detectors and replanning; stored filled in
 
     def __post_init__(self):
         check_sim(self.sim)
@@ -59,6 +62,7 @@ class RunConfig:
         get_protocol(self.protocol)
         object.__setattr__(self, "policy_options", opts.filled(self.policy_opts))
         object.__setattr__(self, "planner_options", opts.filled(self.planner_opts))
+        object.__setattr__(self, "sequencing", opts.filled(self.sequencing_opts))
 
     @property
     def policy_opts(self):
@@ -68,6 +72,10 @@ class RunConfig:
     @property
     def planner_opts(self):
         return PLANNERS.options(self.planner, self.planner_options)
+
+    @property
+    def sequencing_opts(self) -> SequencingOptions:
+        return sequencing_options(self.sequencing)
 
     def with_served(self, served: dict) -> "RunConfig":
         """This configuration once the policy's server has said what it hosts (``Policy.served``)."""
@@ -84,6 +92,9 @@ class RunConfig:
         record["planner_options"] = opts.identity(self.planner_opts)
         if not self.served:
             del record["served"]
+        record["sequencing"] = opts.identity(self.sequencing_opts)
+        if not record["sequencing"]:  # at its defaults: every configuration from before sequenced arms keeps its hash
+            del record["sequencing"]
         if record["sim"] == "stock":  # the path every run before the others existed used: their hashes stay
             del record["sim"]
         return record
@@ -103,7 +114,8 @@ class RunConfig:
         """The configuration a run.json's ``run_config`` names, on this machine's simulator."""
         return cls(**{k: record[k] for k in ("policy", "planner", "protocol")},
                    policy_options=record.get("policy_options", {}), planner_options=record.get("planner_options", {}),
-                   sim=record.get("sim", "stock"), served=record.get("served", {}))
+                   sim=record.get("sim", "stock"), served=record.get("served", {}),
+                   sequencing=record.get("sequencing", {}))
 
 
 def config_differences(old: dict, new: dict) -> list[str]:
@@ -112,13 +124,13 @@ def config_differences(old: dict, new: dict) -> list[str]:
     it can be; a record it cannot read is compared as written."""
     old, new = _normalised(old), _normalised(new)
     out = []
-    for key in ("policy_options", "planner_options"):
+    for key in ("policy_options", "planner_options", "sequencing"):
         a, b = old.get(key) or {}, new.get(key) or {}
         label = key.split("_")[0]
         out += [f"{label} option {k}: {a.get(k, '(not recorded)')!r} -> {b.get(k, '(not recorded)')!r}"
                 for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
-    rest = record_differences({k: v for k, v in old.items() if not k.endswith("_options")},
-                              {k: v for k, v in new.items() if not k.endswith("_options")})
+    rest = record_differences({k: v for k, v in old.items() if not k.endswith("_options") and k != "sequencing"},
+                              {k: v for k, v in new.items() if not k.endswith("_options") and k != "sequencing"})
     return out + rest
 
 
@@ -132,12 +144,14 @@ def _normalised(record: dict) -> dict:
         read = RunConfig.from_record(record)
     except (ValueError, KeyError, TypeError):
         return record
-    return {**record, "policy_options": read.policy_options, "planner_options": read.planner_options}
+    return {**record, "policy_options": read.policy_options, "planner_options": read.planner_options,
+            "sequencing": read.sequencing}
 
 
 @dataclass(frozen=True)
 class BenchConfig:
-    """The cases a run plays, and the RunConfig that plays them."""
+    """The cases a run plays, and the RunConfig that plays them. ``modes`` are arms
+    (``core.case.Arm``): a fusion mode, or one with a sequenced delivery after a dash."""
 
     suites: tuple[str, ...] = MAIN_SUITES
     modes: tuple[str, ...] = ("none", "cleaned")
@@ -148,7 +162,7 @@ class BenchConfig:
     def __post_init__(self):
         for suite in self.suites:
             check_suite(suite)
-        planless = [m for m in self.modes if m in PLAN_MODES]
+        planless = [m for m in self.modes if Arm.parse(m).mode in PLAN_MODES]
         if self.run.planner == "none" and planless:
             raise ValueError(
                 f"fusion modes {', '.join(planless)} need a plan, and --planner none makes none; "
@@ -175,7 +189,8 @@ class BenchConfig:
 
     @classmethod
     def from_options(cls, *, suites, modes, episodes, init_states, seeds, policy, planner, protocol,
-                     planner_options=None, policy_options=None, sim=DEFAULT_SIM):
+                     planner_options=None, policy_options=None, sim=DEFAULT_SIM, delivery="append", detector="oracle",
+                     sequencing=None):
         if init_states:
             states = tuple(_ints(init_states, "--init-states"))
         else:
@@ -183,8 +198,12 @@ class BenchConfig:
                 raise ValueError(f"--episodes must be 1..{N_INIT_STATES}, got {episodes}")
             states = tuple(range(episodes))
         run = RunConfig(policy=policy, planner=planner, protocol=protocol, sim=sim,
-                        policy_options=dict(policy_options or {}), planner_options=dict(planner_options or {}))
-        return cls(suites=tuple(s.strip() for s in suites.split(",") if s.strip()), modes=check_modes(modes),
+                        policy_options=dict(policy_options or {}), planner_options=dict(planner_options or {}),
+                        sequencing=dict(sequencing or {}))
+        deliveries = _names(delivery, "--delivery", DELIVERIES)
+        detectors = _names(detector, "--detector", DETECTORS)
+        return cls(suites=tuple(s.strip() for s in suites.split(",") if s.strip()),
+                   modes=arms(check_modes(modes), deliveries, detectors),
                    init_states=states, seeds=tuple(_ints(seeds, "--seeds")), run=run)
 
     def cases(self, n_tasks) -> list[Case]:
@@ -220,6 +239,13 @@ def resumed(meta: RunMeta, args: tuple[str, ...]) -> RunMeta:
     """``meta`` with one more ``--resume`` entry."""
     entry = Resumed(at=time.strftime("%Y-%m-%dT%H:%M:%S%z"), commit=git_commit(), args=tuple(args))
     return dataclasses.replace(meta, resumed=(*meta.resumed, entry))
+
+
+def _names(text: str, option: str, valid) -> tuple[str, ...]:
+    names = tuple(dict.fromkeys(x.strip() for x in str(text).split(",") if x.strip()))
+    if not names:
+        raise ValueError(f"{option}: no name given in {text!r}; expected some of {', '.join(valid)}")
+    return tuple(check_name(option.lstrip("-"), n, list(valid)) for n in names)
 
 
 def _ints(text: str, option: str) -> list[int]:

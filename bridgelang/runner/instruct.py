@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from bridgelang.core.case import Case
+from bridgelang.core.case import Arm, Case
 from bridgelang.grounding.executable import plan_executability
-from bridgelang.text.clean import clean_plan
-from bridgelang.text.fuse import PLANLESS_MODES, fuse
+from bridgelang.text.clean import SEPARATOR, clean_plan
+from bridgelang.text.fuse import PLANLESS_MODES, fuse, subgoal_instruction
 
 FIRST_FRAME_CAMERA = "agentview"
 
@@ -34,6 +34,7 @@ class Instruction:
     plan_executable: float | None = None
     plan_unexecutable: list = field(default_factory=list)
     plan_task_id: int | None = None  # the task the plan was made for: the case's own, another one's for other_plan
+    plan_latency_s: float | None = None  # the planner's own figure (a cache hit's is the stored one)
 
 
 class InstructionFailed(Exception):
@@ -66,7 +67,8 @@ class Instructor:
     ``other_plan`` plans on (``DonorFrames``); the other modes plan on the episode's own."""
 
     def __init__(self, planner, mode: str, donor=None):
-        self.planner, self.mode, self.donor = planner, mode, donor
+        self.arm = Arm.parse(mode)  # mode: the case's, its arm's name (``cleaned-sequenced_oracle``)
+        self.planner, self.mode, self.donor = planner, self.arm.mode, donor
 
     def __call__(self, env, case: Case, task: str) -> Instruction:
         if self.mode in PLANLESS_MODES:
@@ -81,15 +83,19 @@ class Instructor:
             planned_for, result = case.task_id, self.planner.plan(image, task, scene)
         out = Instruction(instruction=task, plan_status=result.status, plan_raw=result.raw,
                           plan_findings=[f.code for f in result.findings], plan_cached=result.cached,
-                          plan_error=result.error or result.degenerate, plan_task_id=planned_for)
+                          plan_error=result.error or result.degenerate, plan_task_id=planned_for,
+                          plan_latency_s=result.latency_s)
         if result.plan is None:
             out.plan_fallback = True
             return out
         try:
             out.plan_cleaned = clean_plan(result.plan)
             out.plan_executable, out.plan_unexecutable = executability(out.plan_cleaned, env)
-            out.instruction = fuse(task, self.mode, result.plan, out.plan_cleaned, init_state=case.init_state,
-                                   seed=case.seed)
+            if self.arm.sequenced:
+                out.instruction = subgoal_instruction(task, self.arm.delivery, out.plan_cleaned.split(SEPARATOR)[0])
+            else:
+                out.instruction = fuse(task, self.mode, result.plan, out.plan_cleaned, init_state=case.init_state,
+                                       seed=case.seed)
         except Exception as exc:  # noqa: BLE001 - the episode's error; what was planned stays on record
             raise InstructionFailed(out) from exc
         return out

@@ -27,18 +27,25 @@ from bridgelang.runner.video import VIDEO_CAMERA, VideoRecorder
 
 
 class RecordedPlanner:
-    """Gives back the plan text an episode's record holds, as the planner gave it then."""
+    """Gives back the plan text an episode's record holds, as the planner gave it then: a
+    sequenced arm's calls in the order they were made (its replans come at the same steps)."""
 
     def __init__(self, record: EpisodeRecord, info):
         self.record = record
         self.info = dataclasses.replace(info, needs_image=False, privileged=False)
         self.config_hash = "recorded"
+        self.calls = 0
 
     def plan(self, image, task: str, scene=None):
         r, ids = self.record, dict(planner_id=self.info.name, config_hash="recorded", latency_s=0.0)
-        if r.plan_status == "error":
-            return error_result(r.plan_error or "recorded as an error", **ids)
-        return dataclasses.replace(result_from_text(r.plan_raw or "", **ids), cached=bool(r.plan_cached))
+        status, raw, error, cached = r.plan_status, r.plan_raw, r.plan_error, r.plan_cached
+        if r.sequenced is not None and r.sequenced.plans:
+            made = r.sequenced.plans[min(self.calls, len(r.sequenced.plans) - 1)]
+            status, raw, error, cached = made["status"], made["raw"], made["error"], made["cached"]
+        self.calls += 1
+        if status == "error":
+            return error_result(error or "recorded as an error", **ids)
+        return dataclasses.replace(result_from_text(raw or "", **ids), cached=bool(cached))
 
 
 @dataclass

@@ -9,7 +9,9 @@ stops at the first success, at the step limit, or when ``after_step`` says so.
 ``run_episode`` is a bench episode under a protocol: the seeded reset and the settle, the
 instruction computed once on the settled first frame (``runner.instruct``), the loop, and an
 ``Outcome``, with the partial credit the evaluator watched (``ProgressWatch``: each conjunct of
-the task's goal after every step). An exception inside the episode (policy, planner or simulator) ends that episode
+the task's goal after every step). A sequenced arm's instruction changes during the loop
+(``runner.sequencing.Sequencer``: it sees each observation and acts after each step); its log
+is part of the outcome. An exception inside the episode (policy, planner or simulator) ends that episode
 with status ``error`` and its reason; a ``Refusal`` from the policy ends it as a failure with
 status ``refused``. Neither ends the run.
 """
@@ -26,9 +28,10 @@ import numpy as np
 
 from bridgelang.core.case import Case
 from bridgelang.core.errors import Refusal
-from bridgelang.core.record import TrajectoryFeatures
+from bridgelang.core.record import SequencedLog, TrajectoryFeatures
 from bridgelang.envs.protocol import SETTLE_ACTION, Protocol
 from bridgelang.runner.instruct import Instruction, InstructionFailed
+from bridgelang.runner.sequencing import Sequencer, SequencingOptions
 from bridgelang.runner.trajectory import trajectory_features, trajectory_hash
 
 BeforeStep = Callable[[object, np.ndarray], np.ndarray]  # (observation, policy's action) -> action executed
@@ -67,14 +70,18 @@ class Played:
     actions: list = field(default_factory=list)  # each action the policy gave
 
 
-def play_steps(env, policy, instruction: str, max_steps: int, *, privileged: bool, played: Played | None = None,
-               timers: Timers | None = None, before_step: BeforeStep | None = None,
+def play_steps(env, policy, instruction: str | Sequencer, max_steps: int, *, privileged: bool,
+               played: Played | None = None, timers: Timers | None = None, before_step: BeforeStep | None = None,
                after_step: AfterStep | None = None) -> Played:
-    """Run ``policy`` on ``env`` for at most ``max_steps`` steps (see the module docstring)."""
+    """Run ``policy`` on ``env`` for at most ``max_steps`` steps (see the module docstring).
+    ``instruction``: the text of every step, or a sequencer whose current text each step reads."""
     played = played if played is not None else Played()
     timers = timers or Timers()
+    sequencer = None if isinstance(instruction, str) else instruction
     for t in range(max_steps):
-        obs = env.observation(instruction, privileged=privileged)
+        obs = env.observation(instruction if sequencer is None else sequencer.current, privileged=privileged)
+        if sequencer is not None:
+            sequencer.observe(obs)
         played.eef.append(np.array(obs.eef_pos, dtype=np.float64))
         with timers.policy:
             action = np.asarray(policy.act(obs), dtype=np.float64)
@@ -152,6 +159,7 @@ class Outcome:
     error: str | None = None
     trajectory_hash: str | None = None
     trajectory: TrajectoryFeatures | None = None
+    sequenced: SequencedLog | None = None  # a sequenced arm's log (runner.sequencing)
     plan_s: float = 0.0
     policy_s: float = 0.0
     sim_s: float = 0.0
@@ -162,26 +170,36 @@ Instruct = Callable[[object, Case, str], Instruction]  # (env on the settled fir
 
 
 def run_episode(env, policy, case: Case, task: str, max_steps: int, protocol: Protocol,
-                instruct: Instruct | None = None, on_step=None, shortcut: str = "") -> tuple[Instruction, Outcome]:
+                instruct: Instruct | None = None, on_step=None, shortcut: str = "", planner=None,
+                sequencing: SequencingOptions | None = None) -> tuple[Instruction, Outcome]:
     """Play ``case`` with ``policy``: (the instruction it was given, how it ended).
 
     ``instruct``, when given, runs once on the settled first frame, before the first action,
     and says what the policy is told (the task alone without it). ``on_step(env)``, when given,
     runs after the settle and after every step (a video recorder). ``shortcut``, a BDDL file:
-    its goal is checked after every step and the first step it held recorded."""
+    its goal is checked after every step and the first step it held recorded. A sequenced
+    case's arm needs the ``planner`` (it replans) and the ``sequencing`` options."""
     outcome = Outcome(scene_seed=case.scene_seed,
                       started_at=datetime.now(timezone.utc).isoformat(timespec="milliseconds"))
     instruction = Instruction(instruction=task)
     start, timers, played = time.perf_counter(), Timers(), Played()
     watch = GoalWatch(shortcut) if shortcut else None
     progress = ProgressWatch()
+    sequencer = None
     try:
+        arm = case.arm
+        if arm.sequenced and (planner is None or sequencing is None):
+            raise ValueError(f"arm {arm.name!r} is sequenced: run_episode needs the planner and the sequencing options")
+        cameras = policy.info.needs_cameras or on_step is not None
         instruction = _settle_and_instruct(env, policy, case, task, protocol, timers, instruct, on_step)
         progress(env, 0)
         with timers.policy:
             policy.reset(instruction.instruction, outcome.scene_seed, suite=case.suite)
-        play_steps(env, policy, instruction.instruction, max_steps, privileged=policy.info.privileged, played=played,
-                   timers=timers, after_step=_after_step(on_step, watch, progress))
+        if arm.sequenced:
+            sequencer = Sequencer(arm, case, task, instruction, planner, policy, sequencing, timers, cameras_after=cameras)
+            sequencer.after_step(env, 0)
+        play_steps(env, policy, sequencer or instruction.instruction, max_steps, privileged=policy.info.privileged,
+                   played=played, timers=timers, after_step=_after_step(on_step, watch, progress, sequencer))
     except InstructionFailed as exc:
         instruction = exc.instruction
         outcome.status, outcome.error = "error", _reason(exc.__cause__ or exc)
@@ -190,6 +208,7 @@ def run_episode(env, policy, case: Case, task: str, max_steps: int, protocol: Pr
     except Exception as exc:  # noqa: BLE001 - any failure is recorded, the run goes on
         outcome.status, outcome.error = "error", _reason(exc)
     outcome.steps, outcome.success = played.steps, played.success
+    outcome.sequenced = sequencer.log() if sequencer is not None else None
     outcome.shortcut_step = watch.first_step if watch is not None else None
     for name, value in progress.fields().items():
         setattr(outcome, name, value)
@@ -203,13 +222,15 @@ def run_episode(env, policy, case: Case, task: str, max_steps: int, protocol: Pr
     return instruction, outcome
 
 
-def _after_step(on_step, watch: GoalWatch | None, progress: ProgressWatch):
+def _after_step(on_step, watch: GoalWatch | None, progress: ProgressWatch, sequencer: Sequencer | None = None):
     def after(env, step, action):
         progress(env, step)
         if watch is not None:
             watch(env, step)
         if on_step is not None:
             on_step(env)
+        if sequencer is not None:
+            sequencer.after_step(env, step)
 
     return after
 

@@ -110,7 +110,8 @@ class BenchSession:
         max_steps = self.protocol.max_steps_for(case.suite)
         instruction, outcome = run_episode(env, self.policy, case, task.language, max_steps, self.protocol,
                                            Instructor(self.planner, case.mode, self.donors), on_step=on_step,
-                                           shortcut=task.shortcut_bddl)
+                                           shortcut=task.shortcut_bddl, planner=self.planner,
+                                           sequencing=self.run_config.sequencing_opts)
         if outcome.status == "error":
             self.envs.discard()
         return self.record(case, task, max_steps, instruction, outcome)

@@ -18,6 +18,10 @@ and logic with the words kept (`shuffled`), content with the domain's words and 
 length kept (`other_plan`: the plan the planner made for ``core.case.donor_task``'s case, which
 the caller passes as ``plan`` and ``cleaned``), and the task sentence (`subgoals_only`).
 Controls are seeded from (task, init state, seed), so every run of a case gets the same text.
+
+A sequenced delivery (``core.case.DELIVERIES``) sends one cleaned subgoal at a time instead
+(``subgoal_instruction``): `sequenced` the subgoal alone (`<subgoal>.`), `sequenced_task` after
+the task sentence (`<task>? <subgoal>.`, the `cleaned` template with one clause).
 """
 
 from __future__ import annotations
@@ -25,13 +29,13 @@ from __future__ import annotations
 import random
 import string
 
-from bridgelang.core.case import DEFAULT_SEED, MODES, PAPER_MODES
+from bridgelang.core.case import DEFAULT_SEED, MODES, PAPER_MODES, PLANLESS
 from bridgelang.core.seeds import derive_seed
 from bridgelang.registry import check_name
 from bridgelang.text.clean import SEPARATOR
 from bridgelang.text.plan import Plan, render
 
-PLANLESS_MODES = ("none", "blank")  # the modes that need no plan
+PLANLESS_MODES = PLANLESS  # the modes that need no plan
 PLAN_MODES = tuple(m for m in MODES if m not in PLANLESS_MODES)
 MODE_SETS = {"all": MODES, "paper": PAPER_MODES}
 COMMON_ACTIONS = ("take", "place", "put", "move", "pick", "push", "lift", "open", "close", "turn", "grasp", "drop")
@@ -125,3 +129,14 @@ def fuse(task: str, mode: str, plan: Plan | None = None, cleaned: str | None = N
     if mode == "random":
         return template(task, random_string(len(cleaned), rng))
     return template(task, common_action_string(len(cleaned), rng, avoid=task))
+
+
+def subgoal_instruction(task: str, delivery: str, subgoal: str) -> str:
+    """What a sequenced delivery tells the policy while ``subgoal`` is the current one."""
+    if delivery == "sequenced_task":
+        return template(task, subgoal)
+    if delivery != "sequenced":
+        raise ValueError(f"delivery {delivery!r} sends no single subgoal; expected sequenced or sequenced_task")
+    if not subgoal.strip(_END):
+        raise ValueError(f"nothing to send for {task!r}: the subgoal is empty")
+    return subgoal.strip().rstrip(_END) + "."

@@ -98,14 +98,24 @@ class LearnedStatePolicy:
 
     def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
         self._load()
+        self._encode(instruction)
+        self._layout, self._past, self._queue = None, [], []
+        self._prev = np.array([0, 0, 0, 0, 0, 0, -1.0], dtype=np.float32)  # the settle action came last
+
+    def set_instruction(self, instruction: str) -> None:
+        """A new instruction mid-episode: encoded now and read from the next step; the state
+        history is kept, the actions queued under the old one are dropped."""
+        self._load()
+        self._encode(instruction)
+        self._queue = []
+
+    def _encode(self, instruction: str) -> None:
         self._instruction = instruction
         # exactly as given: the plan fused in, or not; pooled, or as token states for the "tokens" reader
         if self._net.cfg.text_reader == "tokens":
             self._text, self._text_mask = self._encoder.tokens([instruction])
         else:
             self._text, self._text_mask = self._encoder([instruction]), None
-        self._layout, self._past, self._queue = None, [], []
-        self._prev = np.array([0, 0, 0, 0, 0, 0, -1.0], dtype=np.float32)  # the settle action came last
 
     def act(self, obs) -> np.ndarray:
         if not self._queue:

@@ -117,6 +117,11 @@ class OpenPIClient:
     def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
         self._plan.clear()
 
+    def set_instruction(self, instruction: str) -> None:
+        """A new instruction mid-episode: the prompt of the next request, which is made at the
+        next step (the rest of the chunk asked for under the old prompt is dropped)."""
+        self._plan.clear()
+
     def act(self, obs) -> np.ndarray:
         if not self._plan:
             chunk = check_chunk(self._infer(openpi_observation(obs, self.resize)), self.source, self.replan_steps)

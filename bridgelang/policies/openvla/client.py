@@ -104,6 +104,10 @@ class OpenVLAClient:
     def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
         self._instruction, self._suite = instruction, base_suite(suite) if suite else ""
 
+    def set_instruction(self, instruction: str) -> None:
+        """A new instruction mid-episode: the instruction field of the next request."""
+        self._instruction = instruction
+
     def act(self, obs) -> np.ndarray:
         if CAMERA not in obs.images:
             raise RuntimeError(f"the openvla client needs the {CAMERA!r} camera; the observation has {sorted(obs.images)}")

@@ -269,6 +269,10 @@ class OpenVLALocal:
         self._instruction = instruction
         self._key = self.pinned_key or pick_unnorm_key(getattr(self._model, "norm_stats", {}) or {}, suite)
 
+    def set_instruction(self, instruction: str) -> None:
+        """A new instruction mid-episode: the prompt of the next step (OpenVLA keeps no history)."""
+        self._instruction = instruction
+
     def act(self, obs) -> np.ndarray:
         image = openvla_image(obs.images[CAMERA], center_crop=self.center_crop)
         return openvla_gripper_to_env(self.predict(image, self._instruction, self._key))

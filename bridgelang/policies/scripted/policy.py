@@ -5,6 +5,10 @@ plan if every step compiles and grounds in the scene, otherwise the task part. A
 compile or ground ("no known verb 'stack'") is refused (``core.errors.Refusal``): a failed
 episode, not a harness error. It never reads the BDDL goal, and it is deterministic (the seed
 is accepted and unused).
+
+``set_instruction`` gives it a new instruction mid-episode without a reset (a sequenced arm's
+next subgoal): the new instruction is compiled on the next step's scene and run from where the
+hand is, holding what it holds. A program that ends with something in the hand keeps holding it.
 """
 
 from __future__ import annotations
@@ -62,6 +66,7 @@ class ScriptedPolicy:
         self.followed = None  # "plan" or "task": which part of the instruction was executed
         self.skills: list[Skill] = []
         self.unsupported: list[str] = []
+        self._hand, self._memory, self._grip = sk.Hand(), {"last": None, "target": None}, m.OPEN
 
     def health(self) -> None:  # in-process and stateless: always there
         pass
@@ -73,18 +78,28 @@ class ScriptedPolicy:
         self.instruction = instruction
         self._program = None
         self.unsupported = []
+        self._hand, self._memory, self._grip = sk.Hand(), {"last": None, "target": None}, m.OPEN
+
+    def set_instruction(self, instruction: str) -> None:
+        """A new instruction mid-episode: compiled on the next step's scene, run from the hand's
+        state (``_carry_over``); what the earlier one resolved "it" to is kept."""
+        self.instruction = instruction
+        self._program = None
 
     def act(self, obs) -> np.ndarray:
         if obs.scene is None:
             raise ValueError("the scripted policy needs the privileged scene (privileged=True)")
         if self._program is None:
+            _carry_over(obs.scene, self._hand, self._grip)
             self._program = self._run(obs.scene)
         try:
-            return next(self._program)
+            action = next(self._program)
         except StopIteration:
-            return IDLE.copy()
+            action = IDLE.copy()
         except (LanguageError, GroundingError) as exc:  # no such verb, no such object: not a harness error
             raise Refusal(f"the scripted reference policy cannot do {self.instruction!r}: {exc}") from None
+        self._grip = float(action[6])
+        return action
 
     # -- compile -----------------------------------------------------------------------------
     def choose_skills(self, scene) -> list[Skill]:
@@ -103,14 +118,14 @@ class ScriptedPolicy:
     # -- run ---------------------------------------------------------------------------------
     def _run(self, scene):
         self.skills = self.choose_skills(scene)
-        hand, memory = sk.Hand(), {"last": None, "target": None}
+        hand, memory = self._hand, self._memory
         for i, skill in enumerate(self.skills):
             if skill.verb in self.disabled_skills:
                 continue
             memory["later"] = self.skills[i + 1:]
             yield from self._execute(scene, hand, memory, skill)
-        while True:
-            yield m.action(scene, scene.eef_pos(), m.down(hand.yaw), m.OPEN)
+        while True:  # done: hold still, holding what is held (a "grasp" instruction's object stays in the hand)
+            yield m.action(scene, scene.eef_pos(), m.down(hand.yaw), m.CLOSE if hand.held else m.OPEN)
 
     def _execute(self, scene, hand, memory, skill: Skill):
         if skill.verb == "pick":
@@ -162,6 +177,19 @@ class ScriptedPolicy:
             yield from push.push(scene, hand, name, skill.relation, skill.target or "")
         else:  # a skill this policy cannot do fails the episode; it is not a harness error
             self.unsupported.append(skill.verb)
+
+
+def _carry_over(scene, hand, grip: float) -> None:
+    """Before a program starts from the middle of an episode: what the hand holds is what the
+    fingers were last told to close on and still touch (a pick cut short by a new instruction
+    has not yet said so); with the fingers last told to open, nothing."""
+    if grip != m.CLOSE:
+        hand.held = None
+        return
+    touched = [n for n in scene.objects if scene.has_body(n) and scene.gripper_touches(n)]
+    if hand.held not in touched:
+        hand.held = touched[0] if len(touched) == 1 else None
+        hand.yaw = m.hand_yaw(scene) if hand.held else hand.yaw
 
 
 def _drawer(scene, phrase: str) -> tuple[str, str | None]:

@@ -151,6 +151,10 @@ class VlaEvalClient:
             return
         raise TransportError(f"{self.source}: episode_start failed after {self.options.retries + 1} attempts: {last}")
 
+    def set_instruction(self, instruction: str) -> None:
+        """A new instruction mid-episode, in the same vla-eval episode: every observation sent
+        carries the bench's instruction as its ``task_description``, so the next one carries this."""
+
     def act(self, obs) -> np.ndarray:
         from bridgelang.policies.vla_eval.wire import ServerError, libero_gripper, libero_observation
 
