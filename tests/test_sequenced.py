@@ -495,3 +495,53 @@ def test_a_replay_gives_back_each_recorded_plan_in_the_order_the_calls_were_made
                               StandinPlanner.info)
     first, second = planner.plan(None, "t"), planner.plan(None, "t")
     assert (first.raw, second.raw, second.cached) == (PLAN, REPLAN, True)
+
+
+def _collect(tmp_path, *args):
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "pytest", "bench", "--collect-only", "-q", "-p", "no:cacheprovider",
+           "--reports-dir", str(tmp_path), "--plan-cache", "off", "--suites", "libero_10", "--init-states", "0", *args]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def test_the_bench_collects_each_arm_once_per_case_and_refuses_a_bad_delivery_before_any_episode(tmp_path):
+    out = _collect(tmp_path, "-k", "libero_10-t03", "--modes", "none,cleaned", "--delivery", "append,sequenced",
+                   "--detector", "oracle,stall")
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    ids = [line.split("[")[1].rstrip("]") for line in out.stdout.splitlines() if "test_episode[" in line]
+    assert ids == [f"libero_10-t03-i00-s7-{arm}" for arm in
+                   ("none", "cleaned", "cleaned-sequenced_oracle", "cleaned-sequenced_stall")]
+    bad = _collect(tmp_path, "--modes", "none,raw", "--delivery", "sequenced")
+    assert bad.returncode == 4 and "delivery sequenced gives the policy the cleaned plan's subgoals" in bad.stderr
+    bad = _collect(tmp_path, "--delivery", "append,steps")
+    assert bad.returncode == 4 and "unknown delivery 'steps'; available: append, sequenced, sequenced_task" in bad.stderr
+    bad = _collect(tmp_path, "--delivery", "sequenced", "--sequencing-option", "on_stall=wait")
+    assert bad.returncode == 4 and "on_stall must be one of advance, replan, got 'wait'" in bad.stderr
+
+
+def test_the_run_summary_counts_the_sequenced_arms_replans():
+    from bridgelang.analysis.summary import planner_line
+
+    line = planner_line(_records(lambda arm, i: True))
+    assert line.endswith("; sequenced arms: 4 replans in 4 of 20 episodes")  # cases 0-1 of both suites replanned
+
+
+def test_the_scripted_policy_takes_a_new_instruction_at_the_end_of_the_skill_in_progress():
+    from bridgelang.policies.scripted.policy import ScriptedPolicy
+
+    obs = SimpleNamespace(scene=SnapshotScene(_scene("libero_goal-t08")))  # a still frame: no skill ever ends
+    busy = ScriptedPolicy()
+    busy.reset("pick up the black bowl", 0)
+    busy.act(obs)
+    busy.set_instruction("turn on the stove")
+    for _ in range(5):
+        busy.act(obs)
+    assert busy.instruction == "pick up the black bowl" and busy.skills[0].verb == "pick"  # still picking
+    idle = ScriptedPolicy(disabled_skills="pick")  # its program is done at once: it holds still
+    idle.reset("pick up the black bowl", 0)
+    assert idle.act(obs)[6] == -1.0 and idle.skills[0].verb == "pick"  # holding still, fingers open
+    idle.set_instruction("turn on the stove")
+    idle.act(obs)
+    assert idle.instruction == "turn on the stove" and [s.verb for s in idle.skills] == ["turn_on"]

@@ -33,11 +33,15 @@ def test_the_reference_policy_executes_each_subgoal_when_told_them_one_at_a_time
     rec = session.play(Case.parse(f"{CASE}-cleaned-sequenced_oracle"))
     log = rec.sequenced
     assert rec.succeeded, rec.error
-    assert [d["text"] for d in log.done] == clauses and all(d["by"] == "oracle" for d in log.done)
+    # every subgoal but the last counted done by the oracle (the episode ends the step the last one
+    # holds, before hold_steps have passed)
+    assert [d["text"] for d in log.done] == clauses[:-1] and all(d["by"] == "oracle" for d in log.done)
     steps = [i["step"] for i in log.instructions]
     assert steps[0] == 0 and steps == sorted(steps) and len(steps) == len(clauses)
     assert [i["via"] for i in log.instructions[1:]] == ["set_instruction"] * (len(clauses) - 1)
     assert rec.instruction == f"{clauses[0]}." and log.planner_calls == 1
+    # each subgoal ran the skill the appended plan ran, switched at its end: the same episode
+    assert rec.trajectory_hash == appended.trajectory_hash and rec.steps == appended.steps
 
 
 def test_a_stall_in_a_real_episode_triggers_a_second_plan(tmp_path):

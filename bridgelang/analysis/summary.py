@@ -100,7 +100,8 @@ def per_task_markdown(records: list) -> str:
 
 
 def planner_line(records: list) -> str | None:
-    """Planner calls made vs. served from the cache, plan statuses, and the plan's share of time."""
+    """First-frame planner calls made vs. served from the cache, plan statuses, the plan's share of
+    time, and the sequenced arms' replans."""
     planned = [r for r in records if r.plan_status is not None]
     if not planned:
         return None
@@ -113,9 +114,12 @@ def planner_line(records: list) -> str | None:
     latency = sum(r.plan_s for r in made) / calls if calls else 0.0
     share = sum(r.plan_s for r in planned) / max(sum(r.wall_s for r in planned), 1e-9)
     status_text = ", ".join(f"{k} {v}" for k, v in sorted(statuses.items()))
+    replans = [r.sequenced.replans for r in planned if r.sequenced is not None]
+    again = f"; sequenced arms: {sum(replans)} replans in {sum(n > 0 for n in replans)} of {len(replans)} episodes" \
+        if replans else ""
     return (f"planner: {calls} calls made, {len(planned) - calls} plans from the cache; plan status: {status_text}; "
             f"{fallback} fell back to the task alone; plan latency {latency:.3f} s per call made, "
-            f"{100 * share:.1f}% of planned episodes' time")
+            f"{100 * share:.1f}% of planned episodes' time{again}")
 
 
 def asymmetry_lines(records: list) -> list[str]:

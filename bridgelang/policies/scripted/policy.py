@@ -7,8 +7,9 @@ episode, not a harness error. It never reads the BDDL goal, and it is determinis
 is accepted and unused).
 
 ``set_instruction`` gives it a new instruction mid-episode without a reset (a sequenced arm's
-next subgoal): the new instruction is compiled on the next step's scene and run from where the
-hand is, holding what it holds. A program that ends with something in the hand keeps holding it.
+next subgoal): the skill in progress is finished (a placement's retreat, a drawer's back-off),
+then the new instruction is compiled on that step's scene and run from where the hand is,
+holding what it holds. A program that ends with something in the hand keeps holding it.
 """
 
 from __future__ import annotations
@@ -67,6 +68,7 @@ class ScriptedPolicy:
         self.skills: list[Skill] = []
         self.unsupported: list[str] = []
         self._hand, self._memory, self._grip = sk.Hand(), {"last": None, "target": None}, m.OPEN
+        self._next: str | None = None  # an instruction given mid-episode, run once the skill in progress ends
 
     def health(self) -> None:  # in-process and stateless: always there
         pass
@@ -79,27 +81,40 @@ class ScriptedPolicy:
         self._program = None
         self.unsupported = []
         self._hand, self._memory, self._grip = sk.Hand(), {"last": None, "target": None}, m.OPEN
+        self._next = None
 
     def set_instruction(self, instruction: str) -> None:
-        """A new instruction mid-episode: compiled on the next step's scene, run from the hand's
+        """A new instruction mid-episode: run once the skill in progress ends, from the hand's
         state (``_carry_over``); what the earlier one resolved "it" to is kept."""
-        self.instruction = instruction
-        self._program = None
+        self._next = instruction
+        if self._program is None:  # nothing running yet
+            self._switch()
+
+    def _switch(self) -> None:
+        self.instruction, self._next, self._program = self._next, None, None
 
     def act(self, obs) -> np.ndarray:
         if obs.scene is None:
             raise ValueError("the scripted policy needs the privileged scene (privileged=True)")
-        if self._program is None:
-            _carry_over(obs.scene, self._hand, self._grip)
-            self._program = self._run(obs.scene)
         try:
-            action = next(self._program)
-        except StopIteration:
-            action = IDLE.copy()
+            action = self._next_action(obs.scene)
         except (LanguageError, GroundingError) as exc:  # no such verb, no such object: not a harness error
             raise Refusal(f"the scripted reference policy cannot do {self.instruction!r}: {exc}") from None
         self._grip = float(action[6])
         return action
+
+    def _next_action(self, scene) -> np.ndarray:
+        for _ in range(2):  # the program in progress, or, once it ends on a new instruction, the new one
+            if self._program is None:
+                _carry_over(scene, self._hand, self._grip)
+                self._program = self._run(scene)
+            try:
+                return next(self._program)
+            except StopIteration:
+                if self._next is None:
+                    return IDLE.copy()
+                self._switch()
+        return IDLE.copy()
 
     # -- compile -----------------------------------------------------------------------------
     def choose_skills(self, scene) -> list[Skill]:
@@ -120,11 +135,13 @@ class ScriptedPolicy:
         self.skills = self.choose_skills(scene)
         hand, memory = self._hand, self._memory
         for i, skill in enumerate(self.skills):
+            if self._next is not None:  # a new instruction: it starts at this skill boundary
+                return
             if skill.verb in self.disabled_skills:
                 continue
             memory["later"] = self.skills[i + 1:]
             yield from self._execute(scene, hand, memory, skill)
-        while True:  # done: hold still, holding what is held (a "grasp" instruction's object stays in the hand)
+        while self._next is None:  # done: hold still, holding what is held (a "grasp" instruction's object stays in the hand)
             yield m.action(scene, scene.eef_pos(), m.down(hand.yaw), m.CLOSE if hand.held else m.OPEN)
 
     def _execute(self, scene, hand, memory, skill: Skill):
