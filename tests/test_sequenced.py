@@ -545,3 +545,17 @@ def test_the_scripted_policy_takes_a_new_instruction_at_the_end_of_the_skill_in_
     idle.set_instruction("turn on the stove")
     idle.act(obs)
     assert idle.instruction == "turn on the stove" and [s.verb for s in idle.skills] == ["turn_on"]
+
+
+def test_a_vla_client_sends_the_new_instruction_in_its_next_request_without_a_reset():
+    from bridgelang.policies.standin import StandinImagePolicy
+    from tests.fakes import FakeCameraEnv
+
+    obs = FakeCameraEnv().observation("", privileged=False)
+    told = StandinImagePolicy()
+    told.reset("pick up the black bowl", 0, suite="libero_goal")
+    before = told.act(obs)
+    told.set_instruction("turn on the stove")
+    fresh = StandinImagePolicy()
+    fresh.reset("turn on the stove", 0, suite="libero_goal")
+    assert np.array_equal(told.act(obs), fresh.act(obs)) and not np.array_equal(before, fresh.act(obs))
