@@ -187,9 +187,11 @@ def read_baseline(path: Path) -> dict:
 
 
 def baseline_records(doc: dict) -> list[EpisodeRecord]:
-    """A baseline's episodes as records (the fields a baseline keeps; the rest default)."""
+    """A baseline's episodes as records (the fields a baseline keeps, and the versions of the run
+    it was written from, its CPU class among them; the rest default)."""
     suite = doc["config"]["suite"]
-    return [EpisodeRecord.from_dict({**e, "suite": suite}) for e in doc["episodes"]]
+    recorded = dict((doc.get("source") or {}).get("versions") or {})
+    return [EpisodeRecord.from_dict({**e, "suite": suite, "versions": recorded}) for e in doc["episodes"]]
 
 
 def diff_baselines(old: dict | None, new: dict) -> dict:

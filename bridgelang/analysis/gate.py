@@ -24,6 +24,7 @@ from pathlib import Path
 
 from bridgelang.analysis import baselines as bl
 from bridgelang.analysis.pairs import ALL, flips, outcomes, pair
+from bridgelang.analysis.retrace import Retraced, retraced
 from bridgelang.analysis.sequential import DIFFERS, UNDECIDED, Decision
 from bridgelang.analysis.sequential_bench import SequentialPlan, decisions
 from bridgelang.analysis.settings import GateSettings
@@ -171,7 +172,7 @@ class GateResult:
     flipped: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)  # baselines written by this gate
     regenerated: list[str] = field(default_factory=list)
-    retraced: list[str] = field(default_factory=list)  # same outcome, another trajectory
+    retraced: list[Retraced] = field(default_factory=list)  # same outcome, another trajectory, by CPU classes
     notes: list[str] = field(default_factory=list)  # e.g. the run's policy options differ from the baseline's
     sequential: SequentialGate | None = None  # --gate --sequential: the decisions that gate
 
@@ -209,9 +210,8 @@ class GateResult:
             label = "FLIPPED" if s.strict else "flipped (not gated without --strict)"
             out += [f"{label}: {len(self.flipped)} paired episodes: " + ", ".join(self.flipped[:12])
                     + (" ..." if len(self.flipped) > 12 else "")]
-        if self.retraced:
-            out.append(f"note: {len(self.retraced)} paired episodes kept their outcome on another trajectory: "
-                       + ", ".join(self.retraced[:6]) + (" ..." if len(self.retraced) > 6 else ""))
+        # another CPU class is expected to retrace otherwise (a note); the same class is a real change
+        out += [(g.text() + " (not gated)") if g.same_cpu_class else f"note: {g.text()}" for g in self.retraced]
         out.append("gate: FAILED" if self.failed else "gate: passed")
         return out
 
@@ -240,7 +240,9 @@ class GateResult:
 
     def as_record(self) -> dict:
         return {"settings": asdict(self.settings), "failed": self.failed, "missing": self.missing,
-                "regenerated": self.regenerated, "retraced": self.retraced, "notes": self.notes, "error_failures": self.error_failures, "flipped": self.flipped,
+                "regenerated": self.regenerated, "retraced": sorted(c for g in self.retraced for c in g.case_ids),
+                "retraced_by_cpu_class": [g.as_record() for g in self.retraced], "notes": self.notes,
+                "error_failures": self.error_failures, "flipped": self.flipped,
                 "comparisons": [{**asdict(c), "base": asdict(c.base), "run": asdict(c.run), "scope": c.scope}
                                 for c in self.comparisons],
                 "sequential": self.sequential.as_record() if self.sequential else None}
@@ -345,7 +347,7 @@ def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: Gate
         run_in_base = [r for r in run if r.suite in {b.suite for b in base_all}]
         result.comparisons = compare(base_all, run_in_base, settings)
         result.flipped = flipped_episodes(base_all, run_in_base)
-        result.retraced = retraced_episodes(base_all, run_in_base)
+        result.retraced = retraced(base_all, run_in_base)
         if sequential is not None and sequential.gate_comparisons:
             result.sequential = sequential_gate(sequential, run_in_base, settings)
             defer_to_sequential(result.comparisons, result.sequential)
@@ -357,18 +359,6 @@ def _config_note(doc: dict, meta: RunMeta, key) -> str:
     if doc["config"].get("config_hash") == key.config_hash:
         return f" (the same configuration; modes {'+'.join(doc['config']['modes'])})"
     return f" (another configuration, {doc['config'].get('config_hash')}: " + ("; ".join(changed) or "differences not recorded") + ")"
-
-
-def retraced_episodes(base: list, run: list) -> list[str]:
-    """Paired episodes with the same outcome whose trajectory hash differs (a deterministic policy
-    on deterministic cases retraces every step: this should be empty)."""
-    theirs = {(r.mode, r.pair_key): r.trajectory_hash for r in base if r.trajectory_hash}
-    out = []
-    for r in run:
-        h = theirs.get((r.mode, r.pair_key))
-        if h and r.trajectory_hash and h != r.trajectory_hash:
-            out.append(r.case_id)
-    return sorted(out)
 
 
 def save_gate(result: GateResult, run_dir: Path) -> Path:

@@ -65,6 +65,7 @@ def run_summary(args) -> int:
 
 def run_compare(args) -> int:
     from bridgelang.analysis.pairs import compare_runs
+    from bridgelang.analysis.retrace import retraced
 
     if args.sequential:
         from bridgelang.analysis.sequential import Design
@@ -83,6 +84,8 @@ def run_compare(args) -> int:
         print(f"{row.suite}: {p.n} pairs; reference {p.reference_rate}, other {p.other_rate}; "
               f"flipped {p.fixes + p.breaks} ({p.fixes} to success, {p.breaks} to failure), "
               f"exact McNemar p = {p.p_value:.3f}; identical trajectories {row.same_trajectory}/{p.n}")
+    for group in retraced(ref, other):  # another CPU class retraces otherwise; the same class is a real change
+        print(group.text("reference", "other"))
     if args.sequential:
         print(_sequential_line(ref, other, args))
     return 0

@@ -17,6 +17,7 @@ from importlib import metadata
 
 import bridgelang
 from bridgelang.core.case import Case
+from bridgelang.core.cpu import cpu_class
 
 STATUSES = ("ok", "error", "refused")
 TAIL_STEPS = 50  # the window the trajectory features describe: the last 50 policy steps (2.5 s at 20 Hz)
@@ -30,6 +31,9 @@ VERSIONED = {
     "numpy": "numpy",
 }
 SIMULATOR_PACKAGES = ("mujoco", "robosuite", "libero", "bddl")  # part of a run's config hash
+# The CPU's instruction-set class (core.cpu): recorded beside the versions, never hashed, since it
+# decides whether trajectory hashes can match, not whether two runs' outcomes are comparable.
+CPU_CLASS = "cpu_class"
 
 
 @functools.cache
@@ -40,6 +44,7 @@ def _versions() -> tuple[tuple[str, str], ...]:
             out[key] = metadata.version(dist)
         except metadata.PackageNotFoundError:
             out[key] = "not installed"
+    out[CPU_CLASS] = cpu_class()
     return tuple(out.items())
 
 
