@@ -53,6 +53,7 @@ from bridgelang.envs.protocol import DEFAULT_SIM, SIM_PATHS
 from bridgelang.envs.suites import n_init_states, tasks
 from bridgelang.policies import POLICIES
 from bridgelang.registry import UnknownNameError
+from bridgelang.runner import usage
 from bridgelang.runner.config import DEFAULT_EPISODES, BenchConfig, key_values, resumed
 from bridgelang.runner.replay import replay_run
 from bridgelang.runner.session import BenchSession, build_policy
@@ -63,7 +64,6 @@ RUN_ID_KEY = "bridgelang_run_id"
 # analysis.sequential.Design's defaults (a test holds them equal), kept here so that a run without
 # --sequential never imports scipy
 SEQUENTIAL_ALPHA, SEQUENTIAL_EFFECT = 0.05, 0.10
-VIDEO_CHOICES = ("none", "failures", "all")
 
 
 def pytest_addoption(parser):
@@ -109,7 +109,7 @@ def pytest_addoption(parser):
                 help=f"--sequential: delta of 'no difference above delta', in success rate (default {SEQUENTIAL_EFFECT})")
     g.addoption("--sequential-seed", type=int, default=0,
                 help="--sequential: seed of the stratified case order (default 0, as compare --order-seed)")
-    g.addoption("--video", default="none", choices=VIDEO_CHOICES,
+    g.addoption("--video", default="none", metavar="|".join(usage.VIDEO_CHOICES),
                 help="MP4s of the failed (or all) cases: replayed with the camera on after the run, or, for a "
                      "camera-on policy (a VLA), filmed while played (default: none)")
 
@@ -139,6 +139,10 @@ def _run_dir(config) -> Path:
 
 
 def pytest_configure(config):
+    if config.option.help:  # `pytest bench --help` configures too: it must not check, build or write a run
+        return
+    if not _is_worker(config):  # the controller checked the options its workers are given
+        _check_usage(config)
     bench = _bench_config(config)
     _check_sequential(config, bench)
     if _is_worker(config):
@@ -160,6 +164,20 @@ def pytest_configure(config):
                                     f"continue it with --resume {config._bridgelang_run_id}, or pick another --run-id")
         meta = _new_meta(config, bench)
     write_meta(run_dir, meta)
+
+
+def _check_usage(config) -> None:
+    """Every bench option, before anything is built, collected, written or played: each bad one
+    named with its value, what was expected and the closest valid name (``runner.usage``), as one
+    usage error (exit status 4)."""
+    found = usage.problems({flag: config.getoption(flag) for flag in usage.FLAGS}, bl.recorded_config_hashes)
+    if not found:  # the cheap checks passed: the suites are known, so their init states can be counted
+        bench = _bench_config(config)
+        found = usage.init_state_problems(bench.suites, bench.init_states, n_init_states,
+                                          by_episodes=not config.getoption("--init-states"))
+    if found:
+        head = "" if len(found) == 1 else f"{len(found)} bench options are wrong:\n  "
+        raise pytest.UsageError(head + "\n  ".join(found))
 
 
 def _check_sequential(config, bench: BenchConfig) -> None:
@@ -230,23 +248,11 @@ def pytest_configure_node(node):  # xdist: every worker writes into the controll
 def pytest_generate_tests(metafunc):
     if "case" in metafunc.fixturenames:
         bench = _bench_config(metafunc.config)
-        _check_init_states(bench)
         cases = bench.cases(lambda s: len(tasks(s)))
         shard = metafunc.config.getoption("--shard")
-        if shard:
-            try:
-                cases = shard_cases(cases, *parse_shard(shard))
-            except ValueError as exc:
-                raise pytest.UsageError(str(exc)) from None
+        if shard:  # checked at configure time (_check_usage)
+            cases = shard_cases(cases, *parse_shard(shard))
         metafunc.parametrize("case", cases, ids=[c.id for c in cases])
-
-
-def _check_init_states(bench: BenchConfig) -> None:
-    for suite in bench.suites:
-        n = n_init_states(suite)
-        if max(bench.init_states) >= n:
-            raise pytest.UsageError(f"{suite} has {n} init states per task (0..{n - 1}); "
-                                    f"asked for {max(bench.init_states)}: use --episodes {n} or fewer")
 
 
 def _case_of(item):

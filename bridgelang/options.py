@@ -44,7 +44,6 @@ def fields_of(cls) -> list[dataclasses.Field]:
 def coerce(cls, given: Mapping[str, Any] | None, owner: str):
     """``cls`` built from ``given``: strings parsed by field type, unknown keys refused."""
     given = dict(given or {})
-    hints = typing.get_type_hints(cls)
     known = {f.name: f for f in fields_of(cls)}
     for key in given:
         if key not in known:
@@ -53,13 +52,21 @@ def coerce(cls, given: Mapping[str, Any] | None, owner: str):
     if missing:
         raise OptionError(f"{owner} needs option {', '.join(missing)} (--{_flag_kind(owner)}-option "
                           f"{missing[0]}=...)")
-    values = {key: parse_value(hints[key], value, f"{owner} option {key}") for key, value in given.items()}
+    values = {key: coerce_one(cls, key, value, owner) for key, value in given.items()}
     try:
         return cls(**values)
     except OptionError:
         raise
     except (ValueError, TypeError) as exc:
         raise OptionError(f"{owner}: {exc}") from None
+
+
+def coerce_one(cls, key: str, value, owner: str):
+    """One option's value parsed by its field's type; an unknown key is refused with did-you-mean
+    (what ``coerce`` checks of each key, for a caller that reports every bad option at once)."""
+    if key not in {f.name for f in fields_of(cls)}:
+        raise OptionError(unknown_key_message(owner, key, [f.name for f in fields_of(cls)]))
+    return parse_value(typing.get_type_hints(cls)[key], value, f"{owner} option {key}")
 
 
 def unknown_key_message(owner: str, key: str, valid: list[str]) -> str:

@@ -12,7 +12,8 @@ from bridgelang.analysis import baselines as bl
 from bridgelang.analysis.gate import gate_run, save_gate
 from bridgelang.analysis.retrace import retraced
 from bridgelang.cli import main
-from bridgelang.core import cpu, record as record_module
+from bridgelang.core import cpu
+from bridgelang.core import record as record_module
 from bridgelang.core.record import CPU_CLASS, EpisodeRecord, versions
 from bridgelang.runner.config import RunConfig
 from tests.factories import write_run
@@ -124,7 +125,7 @@ def test_the_gate_says_same_cpu_class_for_a_real_change_and_unknown_for_an_old_b
 
 
 def test_a_committed_baseline_has_no_cpu_class_and_reads_as_unknown():
-    path = sorted((ROOT / "baselines" / "recorded").glob("scripted__scene__none__libero_goal__*.json"))[-1]
+    path = max((ROOT / "baselines" / "recorded").glob("scripted__scene__none__libero_goal__*.json"))
     base = bl.baseline_records(bl.read_baseline(path))
     assert all(CPU_CLASS not in r.versions for r in base) and base[0].versions.get("mujoco")
     run = [EpisodeRecord.from_dict({**r.to_dict(), "trajectory_hash": "another", "versions": {CPU_CLASS: "x86-64-avx2-amd"}})

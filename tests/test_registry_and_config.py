@@ -70,10 +70,7 @@ def test_shards_split_every_task_evenly_and_join_to_the_whole():
         assert max(sizes) - min(sizes) <= 1
     assert max(map(len, parts)) - min(map(len, parts)) <= 1
     assert parts == [shard_cases(cases, i, 3) for i in range(3)]  # deterministic
-    assert parse_shard("2/3") == (2, 3)
-    for bad in ("3/3", "-1/2", "1", "a/b", "0/0"):
-        with pytest.raises(ValueError, match="--shard expects I/N"):
-            parse_shard(bad)
+    assert parse_shard("2/3") == (2, 3)  # what it refuses: tests/test_bench_usage.py
 
 
 def test_config_rejects_bad_values_with_the_valid_ones():

@@ -114,6 +114,12 @@ def _parse_name(path: Path) -> tuple[str, str, tuple[str, ...], str, str | None]
     return None
 
 
+def recorded_config_hashes(root: Path) -> list[str]:
+    """The config hashes ``root/recorded`` holds baselines of (what ``--gate-against`` may name)."""
+    parsed = (_parse_name(p) for p in (Path(root) / "recorded").glob("*.json"))
+    return sorted({p[4] for p in parsed if p and p[4]})
+
+
 def find_baseline(root: Path, key: BaselineKey, against: str | None = None) -> Path | None:
     """The baseline for ``key`` (or for config hash ``against``): its own file, else one of the
     same configuration and suite whose modes include all of the key's, the smallest such."""

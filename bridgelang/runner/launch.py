@@ -19,6 +19,8 @@ from bridgelang.core.store import RECORDS
 from bridgelang.runner.merge import merge_runs
 
 EXECUTORS = ("local", "slurm")
+# what every shard's command sets itself: given again after --, one would silently lose
+PER_SHARD = ("--shard", "--run-id", "--reports-dir", "--resume")
 
 
 @dataclass(frozen=True)
@@ -51,15 +53,29 @@ class LaunchResult:
     shards: tuple[str, ...]  # the shards' run ids
 
 
-def launch(bench_args: list[str], *, shards: int, run_id: str, reports_dir: Path, executor: str = "local",
-           slurm: dict | None = None, root: Path | None = None) -> LaunchResult:
-    """Run the shards, wait for them, merge what finished into ``reports_dir/run_id``."""
-    import submitit
-
+def check_launch(bench_args: list[str], shards: int, executor: str) -> None:
+    """Bad launch options, refused before any job is submitted."""
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; available: {', '.join(EXECUTORS)}")
     if shards < 1:
-        raise ValueError(f"--shards must be at least 1, got {shards}")
+        raise ValueError(f"--shards {shards}: expected the number of shards, at least 1")
+    for arg in bench_args:
+        flag = arg.partition("=")[0]
+        if flag == "--resume":
+            raise ValueError(f"{arg} after --: launch plays new shard runs; continue one with "
+                             "`pytest bench --resume <its run id>`, then `bridgelang merge` the shards")
+        if flag in PER_SHARD:
+            raise ValueError(f"{arg} after --: launch gives every shard its own {flag} (shard i of --shards N, "
+                             f"numbered from 0; the run id and reports directory are launch's own --run-id and "
+                             f"--reports-dir); drop it from the bench options")
+
+
+def launch(bench_args: list[str], *, shards: int, run_id: str, reports_dir: Path, executor: str = "local",
+           slurm: dict | None = None, root: Path | None = None) -> LaunchResult:
+    """Run the shards, wait for them, merge what finished into ``reports_dir/run_id``."""
+    check_launch(bench_args, shards, executor)
+    import submitit
+
     reports_dir = Path(reports_dir).resolve()
     root = Path(root or Path(__file__).resolve().parents[2])
     folder = reports_dir / run_id / "launch"
