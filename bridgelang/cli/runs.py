@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from bridgelang.analysis.retrace import retraced
 from bridgelang.cli.common import add
 from bridgelang.cli.sequential import sequential_args
 from bridgelang.core.store import RECORDS, new_run_id, read_records, read_run
@@ -65,7 +66,6 @@ def run_summary(args) -> int:
 
 def run_compare(args) -> int:
     from bridgelang.analysis.pairs import compare_runs
-    from bridgelang.analysis.retrace import retraced
 
     if args.sequential:
         from bridgelang.analysis.sequential import Design

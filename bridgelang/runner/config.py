@@ -2,14 +2,16 @@
 it plays (``BenchConfig``).
 
 Both check themselves on construction, so an unknown suite, mode, policy, planner or option
-fails at collection with the valid names, before any simulator starts. Options are coerced
-into the backend's options dataclass (``bridgelang.options``) and kept with their defaults
-filled in. The config hash names exactly what makes two runs' episodes comparable: policy and
-the options that change what it does, planner likewise, what a policy's server said it hosts,
-the protocol (seeding rule included), the simulator path and the simulator packages'
-versions. Options at their default and transport-only options (an address, a timeout) are not
-in it, so spelling out a default, or serving the same model on another port, is the same
-configuration. Resuming, merging and baselines are keyed by it.
+fails with the valid names before any simulator starts (the bench checks each of its options
+before building them: ``runner.usage``). Options are coerced into the backend's options
+dataclass (``bridgelang.options``) and kept with their defaults filled in. The config hash
+names exactly what makes two runs' episodes comparable: policy and the options that change what
+it does, planner likewise, what a policy's server said it hosts, the protocol (seeding rule
+included), the simulator path and the simulator packages' versions. Options at their default
+and transport-only options (an address, a timeout) are not in it, so spelling out a default, or
+serving the same model on another port, is the same configuration. Resuming, merging and
+baselines are keyed by it. The CPU class in the run's versions (``core.cpu``) is not in it: it
+decides whether trajectory hashes can match, not whether two runs' outcomes compare.
 """
 
 from __future__ import annotations
