@@ -16,7 +16,7 @@ from bridgelang.planners import PLANNERS
 from bridgelang.planners.cache import PlanCache
 from bridgelang.planners.frames import FrameCache
 from bridgelang.runner.planning import first_frames, plan_agreement
-from bridgelang.serve.planner import serve
+from bridgelang.serve.planner import check_servable, serve
 from bridgelang.text.plan import parses_strictly
 
 
@@ -74,6 +74,9 @@ def run_plan(args) -> int:
 
 def run_serve_planner(args) -> int:
     PLANNERS.check(args.planner)  # a wrong name fails now; the model itself loads while the server answers 503
+    info = getattr(PLANNERS.factory(args.planner), "info", None)
+    if info is not None:
+        check_servable(info)  # scene and none cannot plan from a request: refused before anything loads
     print(f"serving planner {args.planner} as model {args.model_name!r} on http://{args.host}:{args.port}/v1 "
           f"(503 until it has loaded)", flush=True)
     serve(lambda: build_planner(args), args.host, args.port, args.model_name,

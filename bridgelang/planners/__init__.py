@@ -29,6 +29,16 @@ class PlannerInfo:
     description: str = ""
 
 
+class PlannerInputError(ValueError):
+    """Input a backend cannot take (an image its processor refuses, more tokens than its context):
+    the caller's fault, not the backend's. ``param`` names the request field at fault, so
+    ``serve-planner`` answers 400 naming it instead of 500."""
+
+    def __init__(self, message: str, param: str = "messages"):
+        super().__init__(message)
+        self.param = param
+
+
 class Planner(Protocol):
     """``plan(first frame, task, scene) -> PlanResult`` (bridgelang.planners.result), once per episode.
 

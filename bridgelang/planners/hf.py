@@ -18,7 +18,7 @@ import numpy as np
 
 from bridgelang.extras import require
 from bridgelang.options import coerce, option
-from bridgelang.planners import PlannerInfo
+from bridgelang.planners import PlannerInfo, PlannerInputError
 from bridgelang.planners.result import Completion, PlanResult, config_hash, error_result, timed_plan
 from bridgelang.text.lenient import find_repetition
 from bridgelang.text.prompt import DEFAULT_PROMPT
@@ -130,12 +130,21 @@ class HFPlanner:
         import torch
         from PIL import Image
 
+        if image is None:
+            raise PlannerInputError("the hf planner needs an image (the first camera frame)")
         messages = self.prompt.messages(task, with_image=True)
         text = self.processor.apply_chat_template(messages, add_generation_prompt=True, tokenize=False)
-        inputs = self.processor(text=[text], images=[Image.fromarray(np.asarray(image, dtype=np.uint8))],
-                                return_tensors="pt", return_mm_token_type_ids=True).to(self.device)
+        frame = np.asarray(image, dtype=np.uint8)
+        try:  # the prompt is fixed: what the processor refuses is the image (Qwen's: an aspect ratio over 200)
+            inputs = self.processor(text=[text], images=[Image.fromarray(frame)], return_tensors="pt",
+                                    return_mm_token_type_ids=True)
+        except ValueError as exc:
+            raise PlannerInputError(f"the model's processor refuses the {frame.shape[1]}x{frame.shape[0]} image: "
+                                    f"{exc}") from None
+        inputs = inputs.to(self.device)
         prompt_len = inputs["input_ids"].shape[1]
         limit = max_tokens or self.max_new_tokens
+        self._check_context(prompt_len, limit, "max_tokens" if max_tokens else "max_new_tokens")
         guard = RepetitionGuard(self.processor.tokenizer, prompt_len)
         sampling = {"do_sample": True, "temperature": float(temperature)} if temperature else {"do_sample": False}
         if seed is not None:
@@ -149,6 +158,14 @@ class HFPlanner:
         completion = Completion(self.processor.tokenizer.decode(new, skip_special_tokens=True),
                                 "length" if hit_limit else "stop", int(prompt_len), int(len(new)))
         return completion, guard.tripped
+
+    def _check_context(self, prompt_len: int, limit: int, name: str) -> None:
+        """The prompt and the reply must fit the model's context, as OpenAI's and vLLM's servers require."""
+        context = getattr(self.model.config.get_text_config(), "max_position_embeddings", None)
+        if context and prompt_len + limit > context:
+            raise PlannerInputError(f"{name}={limit} and the prompt's {prompt_len} tokens are over the model's "
+                                    f"context of {context} tokens; ask for at most {context - prompt_len}",
+                                    "max_tokens")
 
     def plan(self, image, task: str, scene=None) -> PlanResult:
         ids = dict(planner_id=self.info.name, config_hash=self.config_hash)

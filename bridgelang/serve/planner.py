@@ -13,16 +13,21 @@ the protocol the official ``openai`` client, vLLM's and SGLang's docs use:
   sample rejects a temperature above 0); other sampling options with non-default values, and
   ``n`` > 1, are rejected, never silently ignored.
 - Errors come in OpenAI's shape, ``{"error": {"message", "type", "param", "code"}}``: 400 for a
-  malformed request, 404 for an unknown model, 413 for a body over ``max_body_bytes`` (read in
+  malformed request (a planner that needs an image and got none, param ``messages``, is told so
+  before its backend runs; so is an image its processor refuses, or more tokens than its
+  context), 404 for an unknown model or route, 413 for a body over ``max_body_bytes`` (read in
   chunks, so a huge image never sits in memory), 429 when the queue is full, 503 while the model
-  loads, 500 when the backend fails.
+  loads, 500 when the backend fails on a request it accepted.
+- A planner that cannot plan from a request is refused before it loads: ``scene`` (it reads the
+  simulator's privileged scene) and ``none`` (it writes nothing).
+- ``/openapi.json`` describes the request body and the error shape (``serve/schemas.py``); the
+  handler still reads the raw body, so a malformed one gets OpenAI's 400, never FastAPI's 422.
 - The backend is not assumed thread-safe: requests wait, at most ``max_queue`` of them, and run
   one at a time.
 - ``GET /health`` (503 until the model is loaded) and ``GET /v1/models`` answer too.
 """
 
 import base64
-import binascii
 import io
 import json
 import re
@@ -31,14 +36,27 @@ import time
 
 import numpy as np
 
+from bridgelang.planners import PlannerInputError
 from bridgelang.planners.result import Completion
+from bridgelang.serve import schemas
 
 TASK_LINE = re.compile(r"Task:\s*(.*?)\s*(?:\n|$)")
 MAX_BODY_BYTES = 32 * 1024 * 1024  # a 224x224 PNG frame is ~150 KB; 32 MB is any sane image
 MAX_QUEUE = 16
+MAX_IMAGE_PIXELS = 4096 * 4096  # checked on the header, before decoding: a tiny PNG may declare a huge image
+INT64 = (-2**63, 2**63 - 1)  # seed's range, as vLLM's (torch's generator takes no more)
 # options a chat server may be sent that change what it writes: rejected unless at their default
 UNSUPPORTED = {"top_p": 1, "n": 1, "presence_penalty": 0, "frequency_penalty": 0, "logprobs": False,
                "top_logprobs": None, "tools": None, "response_format": None, "logit_bias": None}
+
+
+def check_servable(info) -> None:
+    """Refuse a planner that cannot plan from a request, before it loads."""
+    if info.privileged:
+        raise ValueError(f"planner {info.name!r} cannot be served: it reads the simulator's privileged scene, which "
+                         "a request cannot carry; serve a planner that plans from the image and the task (hf, openai)")
+    if info.kind == "none":
+        raise ValueError(f"planner {info.name!r} writes no plan: there is nothing to serve")
 
 
 class RequestError(Exception):
@@ -55,8 +73,6 @@ class RequestError(Exception):
 
 def parse_request(body: dict) -> tuple[np.ndarray | None, str]:
     """(image, task) from chat messages: the last user message's image and its ``Task:`` line."""
-    from PIL import Image
-
     messages = body.get("messages")
     if not isinstance(messages, list) or not messages:
         raise RequestError(400, "messages must be a non-empty list of chat messages", "messages")
@@ -67,23 +83,41 @@ def parse_request(body: dict) -> tuple[np.ndarray | None, str]:
     parts = [{"type": "text", "text": content}] if isinstance(content, str) else content
     if not isinstance(parts, list):
         raise RequestError(400, "a user message's content must be a string or a list of parts", "messages")
-    text = " ".join(p.get("text", "") for p in parts if isinstance(p, dict) and p.get("type") == "text")
-    image = None
+    texts, image = [], None
     for p in parts:
-        if isinstance(p, dict) and p.get("type") == "image_url":
-            url = p["image_url"]["url"] if isinstance(p.get("image_url"), dict) else p.get("image_url")
-            if not isinstance(url, str) or not url.startswith("data:image/"):
-                raise RequestError(400, f"only data: image URLs are accepted, got {str(url)[:40]!r}", "messages")
-            try:
-                raw = base64.b64decode(url.split(",", 1)[1])
-                image = np.asarray(Image.open(io.BytesIO(raw)).convert("RGB"))
-            except (IndexError, binascii.Error, OSError, ValueError) as exc:
-                raise RequestError(400, f"the image does not decode: {exc}", "messages") from None
+        kind = p.get("type") if isinstance(p, dict) else None
+        if kind == "text":
+            if not isinstance(p.get("text"), str):
+                raise RequestError(400, f"a text part's text must be a string, got {p.get('text')!r:.40}", "messages")
+            texts.append(p["text"])
+        elif kind == "image_url":
+            image = decode_image(p.get("image_url"))
+    text = " ".join(texts)
     m = TASK_LINE.search(text)
     task = m.group(1) if m else text.strip()
     if not task:
         raise RequestError(400, "the user message holds no task", "messages")
     return image, task
+
+
+def decode_image(image_url) -> np.ndarray:
+    """An ``image_url`` part's data URL as an RGB array; anything else is a 400 naming what it got."""
+    from PIL import Image
+
+    url = image_url.get("url") if isinstance(image_url, dict) else image_url
+    if not isinstance(url, str) or not url.startswith("data:image/") or "," not in url:
+        raise RequestError(400, f"only data: image URLs are accepted, got {str(url)[:40]!r}", "messages")
+    try:
+        raw = base64.b64decode(url.split(",", 1)[1])
+        with Image.open(io.BytesIO(raw)) as img:
+            if img.width * img.height > MAX_IMAGE_PIXELS:
+                raise RequestError(400, f"the image is {img.width}x{img.height}, over the limit of {MAX_IMAGE_PIXELS} "
+                                   "pixels", "messages")
+            return np.asarray(img.convert("RGB"))
+    except RequestError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - PIL's decoders raise many kinds on bad bytes; all are the client's
+        raise RequestError(400, f"the image does not decode: {type(exc).__name__}: {exc}", "messages") from None
 
 
 def generation_options(body: dict, can_sample: bool) -> dict:
@@ -106,8 +140,8 @@ def generation_options(body: dict, can_sample: bool) -> dict:
                            "temperature", "unsupported")
     out["temperature"] = float(temperature)
     seed = body.get("seed")
-    if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
-        raise RequestError(400, f"seed must be an integer, got {seed!r}", "seed")
+    if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool) or not INT64[0] <= seed <= INT64[1]):
+        raise RequestError(400, f"seed must be an integer in [-2**63, 2**63 - 1], got {seed!r:.40}", "seed")
     out["seed"] = seed
     stop = body.get("stop")
     if isinstance(stop, str):
@@ -115,13 +149,40 @@ def generation_options(body: dict, can_sample: bool) -> dict:
     if stop is not None and (not isinstance(stop, list) or len(stop) > 4 or not all(isinstance(s, str) and s for s in stop)):
         raise RequestError(400, f"stop must be a string or up to 4 strings, got {body.get('stop')!r}", "stop")
     out["stop"] = stop or []
+    out["stream"], out["include_usage"] = stream_options(body)
     return out
+
+
+def stream_options(body: dict) -> tuple[bool, bool]:
+    """(stream, include usage) from ``stream`` and ``stream_options``, checked."""
+    stream, extra = body.get("stream", False), body.get("stream_options")
+    if stream is not None and not isinstance(stream, bool):
+        raise RequestError(400, f"stream must be a boolean, got {stream!r:.40}", "stream")
+    if extra is not None and not (isinstance(extra, dict) and isinstance(extra.get("include_usage", False), bool)):
+        raise RequestError(400, f"stream_options must be an object with a boolean include_usage, got {extra!r:.40}",
+                           "stream_options")
+    return bool(stream), bool((extra or {}).get("include_usage"))
 
 
 def complete(planner, image, task: str, options: dict) -> tuple[Completion, str]:
     """(completion, token unit). A backend with ``chat`` (hf) counts tokens and stops at
     max_tokens itself; any other writes its plan, counted and cut in words."""
-    stop = options["stop"]
+    try:
+        done, unit = _generate(planner, image, task, options)
+    except PlannerInputError as exc:
+        raise RequestError(400, str(exc), exc.param, "invalid_value") from None
+    except RequestError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a backend bug is the server's 500, in OpenAI's shape, not a traceback
+        raise RequestError(500, f"the planner failed: {type(exc).__name__}: {exc}", kind="server_error",
+                           code="backend_error") from None
+    for s in options["stop"]:  # the stop sequence is not part of the answer, as in OpenAI's API
+        if s in done.text:
+            done = Completion(done.text[:done.text.index(s)], "stop", done.prompt_tokens, done.completion_tokens)
+    return done, unit
+
+
+def _generate(planner, image, task: str, options: dict) -> tuple[Completion, str]:
     if hasattr(planner, "chat"):
         done = planner.chat(image, task, max_tokens=options.get("max_tokens"), temperature=options["temperature"],
                             seed=options["seed"])
@@ -136,9 +197,6 @@ def complete(planner, image, task: str, options: dict) -> tuple[Completion, str]
         text = " ".join(words[:limit]) if cut else result.raw
         done = Completion(text, "length" if cut else "stop", len(task.split()), min(len(words), limit or len(words)))
         unit = "word"
-    for s in stop:  # the stop sequence is not part of the answer, as in OpenAI's API
-        if s in done.text:
-            done = Completion(done.text[:done.text.index(s)], "stop", done.prompt_tokens, done.completion_tokens)
     return done, unit
 
 
@@ -154,7 +212,9 @@ class Backend:
 
     def _load(self, factory) -> None:
         try:
-            self.planner = factory()
+            planner = factory()
+            check_servable(planner.info)
+            self.planner = planner
         except Exception as exc:  # noqa: BLE001 - reported on every request and on /health
             self.error = f"{type(exc).__name__}: {exc}"
         self._loaded.set()
@@ -185,6 +245,7 @@ def make_app(factory, model_name: str = "planner", max_body_bytes: int = MAX_BOD
     from fastapi import FastAPI, Request
     from fastapi.responses import JSONResponse, StreamingResponse
     from starlette.concurrency import run_in_threadpool
+    from starlette.exceptions import HTTPException
 
     backend = Backend(factory, max_queue)
     app = FastAPI(title="bridgelang planner")
@@ -193,7 +254,12 @@ def make_app(factory, model_name: str = "planner", max_body_bytes: int = MAX_BOD
     def error(exc: RequestError) -> JSONResponse:
         return JSONResponse(exc.body(), status_code=exc.status)
 
-    @app.get("/health")
+    @app.exception_handler(HTTPException)
+    async def http_error(request, exc):  # an unknown route or method: OpenAI's shape too, as its API answers
+        return error(RequestError(exc.status_code, f"{exc.detail} ({request.method} {request.url.path})",
+                                  code="unknown_url" if exc.status_code == 404 else None))
+
+    @app.get("/health", responses=schemas.responses(schemas.HEALTH_ERRORS))
     def health():
         try:
             planner = backend.ready()
@@ -205,23 +271,27 @@ def make_app(factory, model_name: str = "planner", max_body_bytes: int = MAX_BOD
     def models():
         return {"object": "list", "data": [{"id": model_name, "object": "model", "created": 0, "owned_by": "bridgelang"}]}
 
-    @app.post("/v1/chat/completions")
+    @app.post("/v1/chat/completions", openapi_extra=schemas.chat_request(model_name),
+              responses=schemas.responses(schemas.CHAT_ERRORS, error=schemas.OPENAI_ERROR))
     async def chat(request: Request):
         try:
             body = await _read_json(request, max_body_bytes)
             if body.get("model") != model_name:
-                raise RequestError(404, f"the model {body.get('model')!r} does not exist; this server serves "
+                raise RequestError(404, f"the model {body.get('model')!r:.60} does not exist; this server serves "
                                    f"{model_name!r}", "model", "model_not_found")
             planner = backend.ready()
             image, task = parse_request(body)
+            if image is None and planner.info.needs_image:
+                raise RequestError(400, f"the planner {planner.info.name!r} plans from an image and the request has "
+                                   "none: send the first frame as an image_url part (a data: URL) of the last user "
+                                   "message", "messages", "image_required")
             options = generation_options(body, can_sample=hasattr(planner, "chat"))
             done, unit = await run_in_threadpool(backend.run, lambda p: complete(p, image, task, options))
         except RequestError as exc:
             return error(exc)
         reply = _reply(done, unit, model_name)
-        if body.get("stream"):
-            include_usage = bool((body.get("stream_options") or {}).get("include_usage"))
-            return StreamingResponse(_events(reply, include_usage), media_type="text/event-stream")
+        if options["stream"]:
+            return StreamingResponse(_events(reply, options["include_usage"]), media_type="text/event-stream")
         return reply
 
     return app

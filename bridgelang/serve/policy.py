@@ -7,7 +7,7 @@ model's action the same way, or the JSON string ``"error"`` when the model raise
 traceback goes to the server's log), as ``deploy.py`` does. Like ``deploy.py`` it does no image
 preprocessing: the client sends the image the model takes. ``GET /health`` answers the policy's
 name and kind, what identifies its model (``model``: the client's config hash names it), and
-the batch sizes served so far.
+the batch sizes served so far. ``/openapi.json`` describes the body (``serve/schemas.py``).
 
 A servable policy has ``act_batch(list of payloads) -> list of actions`` (and, for
 websocket, ``infer_batch(list of observations) -> list of dicts``): ``standin-image`` and
@@ -22,6 +22,7 @@ import json
 import logging
 import traceback
 
+from bridgelang.serve import schemas
 from bridgelang.serve.batching import Batcher
 from bridgelang.serve.hosted import hosted, servable
 from bridgelang.serve.websocket import serve_websocket
@@ -74,7 +75,7 @@ def make_app(policy, max_batch: int = 8, max_wait_ms: float = 2.0):
         return {"status": "ok", **about, "max_batch": batcher.max_batch, "max_wait_ms": batcher.max_wait_s * 1000,
                 "batch_sizes": dict(batcher.sizes)}
 
-    @app.post("/act")
+    @app.post("/act", openapi_extra=schemas.act_request(), responses={200: schemas.ACT_ANSWER})
     async def act(request: Request):
         body = await request.body()
         try:

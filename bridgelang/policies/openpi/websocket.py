@@ -1,6 +1,7 @@
 """openpi-client's ``WebsocketClientPolicy`` with the timeouts it lacks.
 
-Same framing (``openpi_client.msgpack_numpy``), same handshake (the server's metadata is the
+Same framing (``openpi_client.msgpack_numpy``, decoded by ``codec``, which refuses object
+arrays), same handshake (the server's metadata is the
 first frame), same error convention (a text frame is the server's traceback): only the
 connection gets an open timeout and every receive a timeout, so a dead or silent server ends
 an episode instead of hanging the run.
@@ -9,8 +10,9 @@ an episode instead of hanging the run.
 from __future__ import annotations
 
 import websockets.sync.client
-from openpi_client import msgpack_numpy
 from openpi_client.websocket_client_policy import WebsocketClientPolicy
+
+from bridgelang.policies.openpi import codec
 
 
 class TimedWebsocketClientPolicy(WebsocketClientPolicy):
@@ -23,14 +25,14 @@ class TimedWebsocketClientPolicy(WebsocketClientPolicy):
         # legacy=True: a connection held across calls, not a context manager (websockets >= 17 asks)
         conn = websockets.sync.client.connect(self._uri, compression=None, max_size=None, additional_headers=headers,
                                               open_timeout=self._timeout_s, legacy=True)
-        return conn, msgpack_numpy.unpackb(conn.recv(timeout=self._timeout_s))
+        return conn, codec.unpackb(conn.recv(timeout=self._timeout_s))
 
     def infer(self, obs: dict) -> dict:
         self._ws.send(self._packer.pack(obs))
         response = self._ws.recv(timeout=self._timeout_s)
         if isinstance(response, str):
             raise RuntimeError(f"Error in inference server:\n{response}")
-        return msgpack_numpy.unpackb(response)
+        return codec.unpackb(response)
 
     def close(self) -> None:
         self._ws.close()
