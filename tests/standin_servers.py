@@ -35,14 +35,18 @@ def free_port() -> int:
 
 @contextmanager
 def answering_process(argv: list[str], health_url: str, *, what: str, seconds: float = 30, stop: str = "kill",
-                      **popen):
+                      log=None, **popen):
     """``argv`` as a process (one BLAS thread), yielded once ``health_url`` answers (any HTTP status:
     OpenVLA's deploy.py has no health route); a process that exits first, or never answers, fails
-    the test with what it printed. ``stop``: kill, or terminate (then kill after 20 s)."""
+    the test with what it printed. ``stop``: kill, or terminate (then kill after 20 s). ``log``: a
+    file for what it prints, for a server that logs more than a pipe holds (nothing reads the pipe)."""
     import pytest
 
     env = {**os.environ, "OMP_NUM_THREADS": "1", **popen.pop("env", {})}
-    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **popen)
+    out = open(log, "w+") if log else subprocess.PIPE  # noqa: SIM115 - closed with the process
+    proc = subprocess.Popen(argv, env=env, stdout=out, stderr=subprocess.STDOUT, text=True, **popen)
+    if log:
+        proc.stdout = out  # what it printed, read back on failure as from a pipe
     try:
         deadline = time.monotonic() + seconds
         while True:
@@ -53,6 +57,8 @@ def answering_process(argv: list[str], health_url: str, *, what: str, seconds: f
                 break
             except OSError:
                 if proc.poll() is not None:
+                    if log:
+                        out.seek(0)
                     pytest.fail(f"{what} exited: {proc.stdout.read()}")
                 if time.monotonic() > deadline:
                     pytest.fail(f"{what} did not answer {health_url} in {seconds:g} s")
@@ -65,6 +71,8 @@ def answering_process(argv: list[str], health_url: str, *, what: str, seconds: f
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+        if log:
+            out.close()
 
 
 @contextmanager

@@ -36,7 +36,10 @@ def test_the_documented_command_list_is_the_parsers_help():
      "unknown planner 'scene' option 'neighbors'; did you mean 'neighbours'? its options: neighbours"),
     (["plan", "--suite", "libero_goal", "--planner", "hf"], "planner 'hf' needs option model_path"),
     (["plan", "--suite", "libero_gaol"], "unknown suite 'libero_gaol'; did you mean 'libero_goal'?"),
-], ids=["unknown-policy-option", "bad-value", "no-equals", "unknown-planner-option", "missing-required", "unknown-suite"])
+    (["serve-planner", "--planner", "scene"], "planner 'scene' cannot be served: it reads the simulator's privileged scene"),
+    (["serve-planner", "--planner", "none"], "planner 'none' writes no plan: there is nothing to serve"),
+], ids=["unknown-policy-option", "bad-value", "no-equals", "unknown-planner-option", "missing-required", "unknown-suite",
+        "serve-privileged-planner", "serve-no-planner"])
 def test_bad_input_is_one_line_and_exit_status_2(args, message):
     out = bridgelang(*args)
     assert out.returncode == 2, out.stdout + out.stderr

@@ -202,6 +202,53 @@ def test_errors_come_in_openais_shape_with_their_status(client, planner_server, 
     assert err.value.status_code == 413 and err.value.response.json()["error"]["code"] == "request_too_large"
 
 
+def test_official_client_text_only_request_is_a_400_naming_the_missing_image(client):
+    """A plain user message and no image, to a planner that needs one: OpenAI's 400 naming
+    ``messages``, decided before the backend runs (it used to reach ``Image.fromarray(None)``: a 500)."""
+    import openai
+
+    with pytest.raises(openai.BadRequestError) as err:
+        client.chat.completions.create(model="tiny", messages=[{"role": "user", "content": f"Task: {TASK}"}])
+    body = err.value.response.json()["error"]
+    assert err.value.status_code == 400 and set(body) == {"message", "type", "param", "code"}
+    assert body["param"] == "messages" and body["code"] == "image_required" and "image" in body["message"]
+
+
+def test_what_the_backend_cannot_take_is_a_400_naming_the_field(client, frame):
+    """Each was a 500: an image Qwen's processor refuses (an aspect ratio over 200), a reply longer
+    than the model's context, a seed torch's generator cannot take."""
+    import openai
+
+    cases = [(dict(messages=_messages(np.zeros((1, 300, 3), np.uint8)), max_tokens=2), "messages", "300x1 image"),
+             (dict(messages=_messages(frame), max_tokens=5000), "max_tokens", "context of 2048 tokens"),
+             (dict(messages=_messages(frame), max_tokens=2, seed=2**64), "seed", "-2**63")]
+    for kwargs, param, words in cases:
+        with pytest.raises(openai.BadRequestError) as err:
+            client.chat.completions.create(model="tiny", **kwargs)
+        body = err.value.response.json()["error"]
+        assert body["param"] == param and words in body["message"], body
+    assert client.chat.completions.create(model="tiny", messages=_messages(frame), max_tokens=2).choices
+
+
+def test_schema_fuzz_of_serve_planner_hf(planner_server, frame):
+    """The fuzz of tests/test_serve_fuzz.py against the hf planner on the tiny model: fewer examples
+    (each real image costs a generation), ``max_tokens`` of 1 to 3 on the real images."""
+    from hypothesis import strategies as st
+
+    from bridgelang.planners.openai_chat import data_url
+    from tests import fuzzing
+
+    base = planner_server.removesuffix("/v1")
+    good = {"model": "tiny", "max_tokens": 2, "messages": [{"role": "user", "content": [
+        {"type": "text", "text": f"Task: {TASK}"}, {"type": "image_url", "image_url": {"url": data_url(frame)}}]}]}
+    tallies = fuzzing.planner_fuzz(base, "tiny", good, schema_examples=25, mutations=40, images=8,
+                                   tokens=st.integers(1, 3))
+    reply = fuzzing.still_healthy(base, good)
+    fuzzing.report("serve-planner --planner hf (the tiny stand-in model) fuzz", tallies)
+    assert reply["usage"]["completion_tokens"] <= 2
+    assert sum(t.statuses[200] for t in tallies) > 0
+
+
 def test_concurrent_requests_are_queued_and_none_crashes_the_server(client, frame):
     from concurrent.futures import ThreadPoolExecutor
 
