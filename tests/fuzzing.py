@@ -69,6 +69,20 @@ def fuzz(strategy, send, tally: Tally, *, examples: int, cpu_seconds: float = 12
     tally.cpu_s += time.process_time() - start
 
 
+def answered(tally: Tally, request, send, check):
+    """``send()``'s response recorded with ``check``'s verdict; a dropped connection or a timeout
+    is recorded as "no answer", a problem (the server crashed or hung on ``request``)."""
+    import requests
+
+    try:
+        response = send()
+    except requests.RequestException as exc:
+        tally.record("no answer", f"{type(exc).__name__}: {exc}", request)
+        return None
+    tally.record(response.status_code, check(response), request)
+    return response
+
+
 def report(title: str, tallies: list[Tally]) -> None:
     print(f"\n{title}\n" + "\n".join(f"  {t.line()}" for t in tallies))
     problems = [p for t in tallies for p in t.problems]
@@ -242,15 +256,14 @@ def planner_fuzz(base_url: str, model: str, good: dict, *, schema_examples: int,
 
     def via_schema(tally, check):
         def send(case):
-            response = case.call(base_url=base_url, session=session, timeout=REQUEST_TIMEOUT_S)
-            tally.record(response.status_code, check(response), case.body)
+            answered(tally, case.body, lambda: case.call(base_url=base_url, session=session, timeout=REQUEST_TIMEOUT_S),
+                     check)
         return send
 
     def via_json(tally):
         def send(body):
-            response = session.post(f"{base_url}/v1/chat/completions", data=json.dumps(body), headers=JSON,
-                                    timeout=REQUEST_TIMEOUT_S)
-            tally.record(response.status_code, planner_answer_problem(response), body)
+            answered(tally, body, lambda: session.post(f"{base_url}/v1/chat/completions", data=json.dumps(body),
+                                                       headers=JSON, timeout=REQUEST_TIMEOUT_S), planner_answer_problem)
         return send
 
     runs = [

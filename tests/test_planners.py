@@ -243,8 +243,8 @@ def test_schema_fuzz_of_serve_planner_hf(planner_server, frame):
         {"type": "text", "text": f"Task: {TASK}"}, {"type": "image_url", "image_url": {"url": data_url(frame)}}]}]}
     tallies = fuzzing.planner_fuzz(base, "tiny", good, schema_examples=25, mutations=40, images=8,
                                    tokens=st.integers(1, 3))
-    reply = fuzzing.still_healthy(base, good)
     fuzzing.report("serve-planner --planner hf (the tiny stand-in model) fuzz", tallies)
+    reply = fuzzing.still_healthy(base, good)
     assert reply["usage"]["completion_tokens"] <= 2
     assert sum(t.statuses[200] for t in tallies) > 0
 

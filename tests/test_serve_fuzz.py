@@ -80,8 +80,8 @@ def planner_url():
 def test_schema_fuzz_of_serve_planner_on_a_standin(planner_url):
     tallies = fuzzing.planner_fuzz(planner_url, "standin", GOOD, schema_examples=SCHEMA_EXAMPLES, mutations=100,
                                    images=50)
-    reply = fuzzing.still_healthy(planner_url, GOOD)
     fuzzing.report("serve-planner (stand-in planner) fuzz", tallies)
+    reply = fuzzing.still_healthy(planner_url, GOOD)
     assert reply["choices"][0]["message"]["content"].startswith("<objects> put the bowl on the plate")
     assert sum(t.statuses[200] for t in tallies) > 0 and sum(t.statuses[400] for t in tallies) > 0
 
@@ -242,16 +242,16 @@ def test_schema_fuzz_of_serve_policy_act(act_url):
 
     def via_schema(tally, check):
         def send(case):
-            response = case.call(base_url=act_url, session=session, timeout=REQUEST_TIMEOUT_S)
-            tally.record(response.status_code, check(response), case.body)
+            fuzzing.answered(tally, case.body, lambda: case.call(base_url=act_url, session=session,
+                                                                 timeout=REQUEST_TIMEOUT_S), check)
         return send
 
     answers = Counter()  # of the json-numpy payloads: an action, or "error"
 
     def post(tally, body: bytes, expected=None):
-        response = session.post(f"{act_url}/act", data=body, headers=fuzzing.JSON, timeout=REQUEST_TIMEOUT_S)
-        tally.record(response.status_code, act_problem(response, expected), body[:300])
-        if expected is not None and response.status_code == 200:
+        response = fuzzing.answered(tally, body[:300], lambda: session.post(
+            f"{act_url}/act", data=body, headers=fuzzing.JSON, timeout=REQUEST_TIMEOUT_S), lambda r: act_problem(r, expected))
+        if expected is not None and response is not None and response.status_code == 200:
             answers["error" if isinstance(decode_action(response.content), str) else "action"] += 1
 
     health_ok = lambda r: None if r.status_code == 200 and r.json()["status"] == "ok" else f"not ok: {r.text[:200]}"  # noqa: E731
@@ -262,9 +262,9 @@ def test_schema_fuzz_of_serve_policy_act(act_url):
     fuzz(act_payloads(), lambda p: post(tallies[3], *p), tallies[3], examples=50)
     fuzz(st.binary(max_size=200), lambda b: post(tallies[4], b), tallies[4], examples=25)
     fuzz(schema_cases(ops["GET /health"], False), via_schema(tallies[5], health_ok), tallies[5], examples=10)
+    fuzzing.report("serve-policy /act (standin-image, a stand-in) fuzz", tallies)
     good = session.post(f"{act_url}/act", data=json.dumps(_act_good()), timeout=REQUEST_TIMEOUT_S)
     health = session.get(f"{act_url}/health", timeout=30).json()
-    fuzzing.report("serve-policy /act (standin-image, a stand-in) fuzz", tallies)
     assert np.array_equal(decode_action(good.content),
                           openvla_model_action(np.zeros((4, 4, 3), np.uint8), "open the drawer", "libero_goal_no_noops"))
     assert health["status"] == "ok" and health["kind"] == "stand-in"
@@ -385,9 +385,15 @@ def ws_frames():
               | st.binary(max_size=8))
     values = st.recursive(leaves, lambda inner: st.lists(inner, max_size=3) | st.dictionaries(
         st.text(max_size=6) | st.binary(max_size=4), inner, max_size=3), max_leaves=6)
-    arrays = st.fixed_dictionaries({b"__ndarray__": st.just(True), b"data": st.binary(max_size=80),
-                                    b"dtype": st.sampled_from(["<f8", "|u1", "<i4", "|b1", "<U2", "|O", "|V8", "<c16"]),
-                                    b"shape": st.lists(st.integers(-1, 8), max_size=3)})
+    @st.composite
+    def arrays(draw):  # openpi's array form; its data mostly random bytes of the size its dtype and shape need
+        dtype = draw(st.sampled_from(["<f8", "|u1", "<i4", "|b1", "<U2", "|O", "|V8", "<c16"]))
+        shape = draw(st.lists(st.integers(-1, 8), max_size=3))
+        size = int(np.prod([max(n, 0) for n in shape])) * np.dtype(dtype).itemsize
+        fitting = np.random.default_rng(draw(st.integers(0, 2**32 - 1))).bytes(size)
+        data = fitting if draw(st.integers(0, 3)) else draw(st.binary(max_size=80))
+        return {b"__ndarray__": True, b"data": data, b"dtype": dtype, b"shape": shape}
+
     good = observation()
 
     @st.composite
@@ -396,11 +402,11 @@ def ws_frames():
         if key is not None and draw(st.booleans()):
             del obs[key]
         elif key is not None:
-            obs[key] = draw(arrays | values)
+            obs[key] = draw(arrays() | values)
         return obs
 
-    return st.one_of(st.binary(max_size=64), values.map(_packb), observations().map(_packb), arrays.map(_packb),
-                     st.text(max_size=20))
+    return st.one_of(st.binary(max_size=64), values.map(_packb), observations().map(_packb), observations().map(_packb),
+                     arrays().map(_packb), st.text(max_size=20))
 
 
 def test_fuzz_of_the_websocket_protocol(ws_server):
@@ -408,10 +414,13 @@ def test_fuzz_of_the_websocket_protocol(ws_server):
     tally = Tally("websocket frames (generated)", 100)
 
     def send(frame):
-        outcome = exchange(port, frame)
+        try:
+            outcome = exchange(port, frame)
+        except Exception as exc:  # noqa: BLE001 - no connection, a broken handshake: the server died or hung
+            outcome = f"problem: {type(exc).__name__}: {exc}"
         tally.record(outcome, outcome if outcome.startswith("problem") else None, frame[:200])
 
     fuzzing.fuzz(ws_frames(), send, tally, examples=100)
-    served_right_after(proc, port)
     fuzzing.report("serve-policy --protocol websocket (standin-image, a stand-in) fuzz", [tally])
+    served_right_after(proc, port)
     assert tally.statuses["closed 1011 after the traceback"] > 0 and tally.statuses["actions"] > 0
