@@ -37,8 +37,10 @@ def test_the_documented_command_list_is_the_parsers_help():
     (["plan", "--suite", "libero_goal", "--planner", "hf"], "planner 'hf' needs option model_path"),
     (["plan", "--suite", "libero_gaol"], "unknown suite 'libero_gaol'; did you mean 'libero_goal'?"),
     (["serve-planner", "--max-queue", "0"], "--max-queue must be >= 1, got 0"),
+    (["serve-planner", "--planner", "scene"], "planner 'scene' cannot be served: it reads the simulator's privileged scene"),
+    (["serve-planner", "--planner", "none"], "planner 'none' writes no plan: there is nothing to serve"),
 ], ids=["unknown-policy-option", "bad-value", "no-equals", "unknown-planner-option", "missing-required", "unknown-suite",
-        "no-queue"])
+        "no-queue", "serve-privileged-planner", "serve-no-planner"])
 def test_bad_input_is_one_line_and_exit_status_2(args, message):
     out = bridgelang(*args)
     assert out.returncode == 2, out.stdout + out.stderr
