@@ -35,10 +35,11 @@ from bridgelang.analysis import baselines as bl
 from bridgelang.analysis.failure_modes import DEFAULT_THRESHOLDS
 from bridgelang.analysis.settings import GateSettings
 from bridgelang.core.case import DEFAULT_SEED, MAIN_SUITES
-from bridgelang.core.errors import BackendUnavailable
+from bridgelang.core.errors import BackendUnavailable, StoreError
 from bridgelang.core.run import RunMeta
 from bridgelang.core.store import (
     RECORDS,
+    check_writable,
     new_run_id,
     read_lines,
     read_meta,
@@ -64,6 +65,7 @@ RUN_ID_KEY = "bridgelang_run_id"
 # --sequential never imports scipy
 SEQUENTIAL_ALPHA, SEQUENTIAL_EFFECT = 0.05, 0.10
 VIDEO_CHOICES = ("none", "failures", "all")
+STORE_FAULT = "bridgelang_store_fault"  # the user property test_episode sets on a record it could not store
 
 
 def pytest_addoption(parser):
@@ -147,19 +149,29 @@ def pytest_configure(config):
         if index is not None:
             runtime.pin_to_core(index)
         return
+    config.pluginmanager.register(StoreFaults(), StoreFaults.name)
     bench = config._bridgelang_bench = bench.with_served(_check_health(bench))
     resume = config.getoption("--resume")
     config._bridgelang_run_id = resume or config.getoption("--run-id") or new_run_id()
+    try:
+        write_meta(_run_dir(config), _start_meta(config, bench, resume))
+    except StoreError as exc:  # a full disk or a folder not writable: said now, before any episode is played
+        raise pytest.UsageError(f"{exc}; no episode was played (--reports-dir names where runs are written)") from None
+
+
+def _start_meta(config, bench: BenchConfig, resume: str | None) -> RunMeta:
+    """The run.json the run starts with, once its folder has taken a file and its records can be appended."""
     run_dir = _run_dir(config)
     if resume:
         meta = resumed(_resumable(run_dir, bench), tuple(config.invocation_params.args))
         config._bridgelang_resumed = len(recorded_case_ids(run_dir))  # the controller collects nothing under xdist
+    elif (run_dir / RECORDS).exists():
+        raise pytest.UsageError(f"run {config._bridgelang_run_id} already has records in {run_dir}; "
+                                f"continue it with --resume {config._bridgelang_run_id}, or pick another --run-id")
     else:
-        if (run_dir / RECORDS).exists():
-            raise pytest.UsageError(f"run {config._bridgelang_run_id} already has records in {run_dir}; "
-                                    f"continue it with --resume {config._bridgelang_run_id}, or pick another --run-id")
         meta = _new_meta(config, bench)
-    write_meta(run_dir, meta)
+    check_writable(run_dir)
+    return meta
 
 
 def _check_sequential(config, bench: BenchConfig) -> None:
@@ -333,6 +345,21 @@ def bench_session(pytestconfig):
     session.close()
 
 
+class StoreFaults:
+    """The controller's note of the first record that could not be stored, read from the report
+    of the case that hit it (a worker's reports reach the controller under xdist too)."""
+
+    name = "bridgelang-store-faults"
+
+    def __init__(self):
+        self.fault = None
+
+    def pytest_runtest_logreport(self, report):
+        for key, value in report.user_properties:
+            if key == STORE_FAULT and self.fault is None:
+                self.fault = value
+
+
 def pytest_sessionfinish(session, exitstatus):
     """On the controller, once every episode is recorded: replay videos, then the gate. With
     --gate (or --force-regen) the gate decides the exit status; without it the verdict is printed
@@ -341,7 +368,13 @@ def pytest_sessionfinish(session, exitstatus):
     if _is_worker(config) or config.option.collectonly:
         return
     run_dir = _run_dir(config)
-    if not (run_dir / RECORDS).exists():
+    fault = config.pluginmanager.get_plugin(StoreFaults.name).fault
+    if fault is not None:  # the run stopped part-way: neither videos nor a gate of it
+        if config.getoption("--gate") or config.getoption("--force-regen"):
+            config._bridgelang_gate = [("gate: not run: the run stopped before its end (bridgelang store, above, "
+                                        "says why); gate it once --resume has completed it")]
+        return
+    if not recorded_case_ids(run_dir):
         if config.getoption("--gate") or config.getoption("--force-regen"):
             config._bridgelang_gate = ["gate: no episodes were recorded; nothing to gate"]
             session.exitstatus = pytest.ExitCode.TESTS_FAILED
@@ -384,13 +417,25 @@ def _gate(session, config, run_dir: Path) -> None:
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     if _is_worker(config):
         return
+    tr, path = terminalreporter, _run_dir(config) / RECORDS
+    records = read_records(path) if path.exists() else []
+    fault = config.pluginmanager.get_plugin(StoreFaults.name).fault
+    if fault is not None:
+        tr.section("bridgelang store")
+        tr.write_line(f"stopped: {fault}")
+        tr.write_line(f"recorded before it, whole and readable: {len(records)} episodes in {path}")
+    if records:
+        _results_summary(tr, config, path, records)
+    gate = getattr(config, "_bridgelang_gate", None)
+    if gate is not None and (records or fault is not None):
+        tr.section("bridgelang gate")
+        for line in gate:
+            tr.write_line(line)
+
+
+def _results_summary(tr, config, path: Path, records) -> None:
     from bridgelang.analysis import summary  # scipy and statsmodels: the controller's, at the end
 
-    path = _run_dir(config) / RECORDS
-    if not path.exists():
-        return
-    records = read_records(path)
-    tr = terminalreporter
     tr.section("bridgelang results")
     if getattr(config, "_bridgelang_resumed", 0):
         tr.write_line(f"resumed: {config._bridgelang_resumed} cases were already recorded and were not played again")
@@ -402,11 +447,6 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
         tr.write_line(line)
     if config.getoption("--sequential"):
         _sequential_summary(tr, config, records)
-    gate = getattr(config, "_bridgelang_gate", None)
-    if gate is not None:
-        tr.section("bridgelang gate")
-        for line in gate:
-            tr.write_line(line)
 
 
 def _sequential_summary(tr, config, records) -> None:

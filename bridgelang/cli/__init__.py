@@ -12,6 +12,7 @@ import sys
 
 from bridgelang.cli import catalog, datasets, demos, exporting, gating, language, planning, runs, sequential, serving
 from bridgelang.cli.common import formatter
+from bridgelang.core.errors import StoreError
 
 GROUPS = (catalog, runs, sequential, exporting, gating, language, planning, serving, datasets, demos)
 DESCRIPTION = "The Plug-and-Think planner and its LIBERO benchmark harness (the bench itself: pytest bench)."
@@ -30,6 +31,9 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except (ValueError, FileNotFoundError) as exc:  # bad input: what was wrong and what was expected
+        print(f"bridgelang: error: {exc}", file=sys.stderr)
+        return 2
+    except StoreError as exc:  # a run's file could not be written: the path, the cause, what was left
         print(f"bridgelang: error: {exc}", file=sys.stderr)
         return 2
 

@@ -15,3 +15,8 @@ class Refusal(Exception):
 
 class BackendUnavailable(RuntimeError):
     """A backend failed its health check; the message names it and what to do."""
+
+
+class StoreError(OSError):
+    """A run's file could not be written (a full disk, a folder that is not writable): the message
+    names the path and the cause, and says what state the file was left in."""

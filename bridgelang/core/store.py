@@ -4,10 +4,17 @@ Every episode is appended as one JSON line under an exclusive lock (xdist worker
 file), then flushed and fsynced, so a run killed at any moment loses at most the episodes in
 flight. A kill in the middle of a write leaves a torn last line: readers skip it and say so,
 and the next writer (``--resume``) cuts it off before appending.
+
+A write that fails (a full disk, a folder that is not writable) raises ``StoreError`` naming the
+path and the cause. An append that fails part-way is cut back to where the line began, under
+the lock, so the records before it stay whole; ``run.json`` and a merged run's records are
+written to a temporary file beside them and renamed into place, so a reader sees the old file
+or the new one, never half of one.
 """
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import json
 import os
@@ -17,11 +24,14 @@ import sys
 import time
 from pathlib import Path
 
+from bridgelang.core.errors import StoreError
 from bridgelang.core.record import EpisodeRecord
 from bridgelang.core.run import META, RunMeta
 
 RECORDS = "episodes.jsonl"
 VIDEOS = "videos.jsonl"
+DISK_FULL = frozenset({errno.ENOSPC, errno.EDQUOT})
+NOT_WRITABLE = frozenset({errno.EACCES, errno.EPERM, errno.EROFS})
 
 
 def new_run_id() -> str:
@@ -42,17 +52,60 @@ def git_commit() -> str | None:
     return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
 
 
+def store_error(path: Path, exc: OSError, doing: str) -> StoreError:
+    """The one wording of a failed write: what was being written, and the cause in words."""
+    if exc.errno in DISK_FULL:
+        cause = "the disk is full (no space left on device)"
+    elif exc.errno in NOT_WRITABLE:
+        cause = f"{_unwritable(Path(exc.filename or path))} is not writable ({exc.strerror})"
+    else:
+        cause = exc.strerror or str(exc)
+    return StoreError(f"cannot {doing} {path}: {cause}")
+
+
+def _unwritable(path: Path) -> Path:
+    """The file or folder a refused write names: a file that exists, else the folder it would be made in."""
+    return path if path.exists() else path.parent
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:  # os.write may write less than asked (a filling disk does)
+        view = view[os.write(fd, view):]
+
+
 def append_line(path: Path, line: str) -> None:
-    """Append one line durably: locked, flushed and fsynced before returning."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a", encoding="utf-8") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
+    """Append one line durably: locked, flushed and fsynced before returning. A failed write is
+    cut back to where the line began, so the file never keeps half a line it can avoid."""
+    path = Path(path)
+    data = (line.rstrip("\n") + "\n").encode("utf-8")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    except OSError as exc:
+        raise store_error(path, exc, "append to") from exc
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        start = os.fstat(fd).st_size  # under the lock no other writer moves the end
         try:
-            fh.write(line.rstrip("\n") + "\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+            _write_all(fd, data)
+            os.fsync(fd)
+        except OSError as exc:
+            error = store_error(path, exc, "append to")
+            raise StoreError(f"{error}; {_cut_back(fd, start)}") from exc
+    finally:
+        os.close(fd)  # and with it the lock
+
+
+def _cut_back(fd: int, start: int) -> str:
+    """Truncate a failed append back to where its line began; says what the file holds now."""
+    try:
+        os.ftruncate(fd, start)
+        os.fsync(fd)
+    except OSError:
+        return ("a torn last line may remain: readers skip it and say so, and --resume cuts it off; "
+                "the records before it are intact")
+    return "the line was not written, and the records before it are intact"
 
 
 def append_record(path: Path, record: EpisodeRecord) -> None:
@@ -97,15 +150,88 @@ def repair_torn_tail(path: Path) -> bool:
     """Cut a torn last line off ``path`` so that appends start on a line of their own."""
     if not path.exists():
         return False
-    with open(path, "rb+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        data = fh.read()
-        if not data or data.endswith(b"\n"):
-            return False
-        fh.truncate(data.rfind(b"\n") + 1)
-        fh.flush()
-        os.fsync(fh.fileno())
-        return True
+    try:
+        with open(path, "rb+") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+            data = fh.read()
+            if not data or data.endswith(b"\n"):
+                return False
+            fh.truncate(data.rfind(b"\n") + 1)
+            fh.flush()
+            os.fsync(fh.fileno())
+            return True
+    except OSError as exc:
+        raise store_error(path, exc, "repair the torn last line of") from exc
+
+
+def check_writable(run_dir: Path) -> None:
+    """Raise ``StoreError`` now, before any episode is played, when the run's records could not be
+    appended: its folder cannot be made or written, or its records file is not writable. A real
+    probe (a file made and removed), since permission bits alone do not stop every writer."""
+    run_dir = Path(run_dir)
+    probe = run_dir / f".write-probe-{os.getpid()}"
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        os.unlink(probe)
+    except OSError as exc:
+        raise store_error(run_dir / RECORDS, exc, "write") from exc
+    if (run_dir / RECORDS).exists():
+        try:
+            os.close(os.open(run_dir / RECORDS, os.O_WRONLY | os.O_APPEND))
+        except OSError as exc:
+            raise store_error(run_dir / RECORDS, exc, "append to") from exc
+
+
+def write_atomic(path: Path, lines, *, before_rename=None) -> None:
+    """Write ``lines`` (strings, each written as one line) to ``path`` through a temporary file
+    beside it, fsynced and renamed into place: a reader, or a process killed half-way, sees the
+    old file or the whole new one. ``before_rename`` runs once the temporary file is whole (a
+    merge writes ``run.json`` there). A failure removes the temporary file and leaves ``path`` as
+    it was."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+        try:
+            for line in lines:
+                _write_all(fd, (line.rstrip("\n") + "\n").encode("utf-8"))
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        if before_rename is not None:
+            before_rename()
+        os.replace(tmp, path)
+    except StoreError:
+        _remove(tmp)
+        raise
+    except OSError as exc:
+        _remove(tmp)
+        raise store_error(path, exc, "write") from exc
+    _fsync_dir(path.parent)
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` survive a power cut (the directory entry is the folder's data).
+    Best effort: the rename has happened, and every reader already sees the whole new file."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _remove(path: Path) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass  # never made, or the folder refuses even that: the write's own error is the one to report
 
 
 def read_meta(run_dir: Path) -> RunMeta:
@@ -122,10 +248,7 @@ def read_meta(run_dir: Path) -> RunMeta:
 def write_meta(run_dir: Path, meta: RunMeta) -> Path:
     """Write ``run.json`` atomically (a reader never sees half of it)."""
     path = Path(run_dir) / META
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(meta.to_dict(), indent=2, default=str) + "\n")
-    tmp.replace(path)
+    write_atomic(path, [json.dumps(meta.to_dict(), indent=2, default=str)])
     return path
 
 

@@ -3,6 +3,10 @@
 Runs are merged only when they share a config hash. A case recorded in several runs is kept
 once when its outcomes agree, and the merge is refused when they do not: a deterministic case
 cannot have two outcomes, and a stochastic policy's disagreement must not be settled silently.
+
+The merged records are written to a temporary file beside ``episodes.jsonl`` and renamed into
+place last, after ``run.json``: a merge killed half-way leaves no ``episodes.jsonl`` (the
+directory does not hold a run), so running the same merge again completes it.
 """
 
 from __future__ import annotations
@@ -11,8 +15,9 @@ import dataclasses
 import time
 from pathlib import Path
 
+from bridgelang.core.errors import StoreError
 from bridgelang.core.run import MergedFrom, RunMeta
-from bridgelang.core.store import RECORDS, append_record, read_run, write_meta
+from bridgelang.core.store import RECORDS, read_run, write_atomic, write_meta
 
 
 class MergeError(ValueError):
@@ -43,7 +48,10 @@ def merge_runs(run_dirs: list[Path], out_dir: Path) -> tuple[RunMeta, int]:
     first = runs[0][1]
     meta = dataclasses.replace(first, run_id=out_dir.name, shard=None, merged_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                                merged_from=tuple(MergedFrom(m.run_id, m.commit, m.shard, len(rs)) for _, m, rs in runs))
-    write_meta(out_dir, meta)
-    for r in sorted(merged.values(), key=lambda r: r.case):
-        append_record(out_dir / RECORDS, r)
+    records = sorted(merged.values(), key=lambda r: r.case)
+    try:
+        write_atomic(out_dir / RECORDS, (r.to_json() for r in records), before_rename=lambda: write_meta(out_dir, meta))
+    except StoreError as exc:
+        raise StoreError(f"{exc}; nothing was merged ({out_dir} holds no run) and the runs merged from are untouched") \
+            from exc
     return meta, len(merged)
