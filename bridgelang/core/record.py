@@ -72,10 +72,7 @@ class TrajectoryFeatures:
 
     @classmethod
     def from_dict(cls, data: dict) -> "TrajectoryFeatures":
-        unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
-        if unknown:
-            raise ValueError(f"trajectory features with unknown fields {sorted(unknown)}; expected those of TrajectoryFeatures")
-        return cls(**data)
+        return _known_fields(cls, data, "trajectory features")
 
 
 @dataclass(frozen=True)
@@ -110,10 +107,7 @@ class SequencedLog:
 
     @classmethod
     def from_dict(cls, data: dict) -> "SequencedLog":
-        unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
-        if unknown:
-            raise ValueError(f"sequenced log with unknown fields {sorted(unknown)}; expected those of SequencedLog")
-        return cls(**data)
+        return _known_fields(cls, data, "sequenced log")
 
 
 @dataclass
@@ -254,3 +248,11 @@ class EpisodeRecord:
 
 
 _FIELDS = {f.name for f in dataclasses.fields(EpisodeRecord)}
+
+
+def _known_fields(cls, data: dict, what: str):
+    """``cls(**data)``, refusing a field ``cls`` does not have (a record from other code)."""
+    unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
+    if unknown:
+        raise ValueError(f"{what} with unknown fields {sorted(unknown)}; expected those of {cls.__name__}")
+    return cls(**data)
