@@ -164,3 +164,23 @@ def test_every_other_committed_report_has_contents_and_was_written_from_a_clean_
         assert "<nav id='contents'>" in text, f"{path.name}: written before the contents; regenerate it"
         written[path.name] = text.split("Written by <code>", 1)[1].split("</p>", 1)[0]
     assert len(written) >= 3 and not [n for n, line in written.items() if "+dirty" in line], written
+
+
+def test_the_failure_plots_arm_names_do_not_run_into_each_other(tmp_path, monkeypatch):
+    """Long arm names (here the control arms'; a sequenced arm's are longer) stay apart on the axis."""
+    labels, save = [], report_plots._save
+    def measured(plt, fig, path):
+        fig.tight_layout()
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        for ax in fig.axes:
+            if ax.get_title() == "Failure modes by fusion mode":
+                labels.extend((t.get_text(), t.get_window_extent(renderer)) for t in ax.get_xticklabels())
+        return save(plt, fig, path)
+    monkeypatch.setattr(report_plots, "_save", measured)
+    config = {**CONFIG, "modes": ["none", "common_action", "subgoals_only", "shuffled", "other_plan"]}
+    run = write_run(tmp_path, "long", lambda t, i, m: t != 3, config=config)
+    report_plots.make_plots(read_records(run / "episodes.jsonl"), tmp_path)
+    assert sorted(text for text, _ in labels) == sorted(config["modes"])
+    overlapping = [(a, b) for (a, box_a), (b, box_b) in zip(labels, labels[1:]) if box_a.overlaps(box_b)]
+    assert overlapping == []

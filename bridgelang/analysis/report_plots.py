@@ -75,7 +75,9 @@ def _fix_break(plt, records, modes, path: Path) -> Path:
 
 
 def _failure_bars(plt, records, modes, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(modes)) + 1.4, 3.5))  # + the legend's column
+    # wide enough for each arm's name (a sequenced arm's is long), + the legend's column
+    width = max(5, 1.2 * len(modes), 0.085 * max(map(len, modes), default=0) * len(modes))
+    fig, ax = plt.subplots(figsize=(width + 1.4, 3.5))
     bottom = [0] * len(modes)
     for fm in FAILURE_MODES:
         counts = [failure_counts([r for r in records if r.mode == m]).get(fm, 0) for m in modes]
