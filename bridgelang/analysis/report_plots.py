@@ -76,7 +76,7 @@ def _fix_break(plt, records, modes, path: Path) -> Path:
 
 def _failure_bars(plt, records, modes, path: Path) -> Path:
     # wide enough for each arm's name (a sequenced arm's is long), + the legend's column
-    width = max(5, 1.2 * len(modes), 0.085 * max(map(len, modes), default=0) * len(modes))
+    width = max(5, 1.2 * len(modes), 0.1 * max(map(len, modes), default=0) * len(modes))
     fig, ax = plt.subplots(figsize=(width + 1.4, 3.5))
     bottom = [0] * len(modes)
     for fm in FAILURE_MODES:
