@@ -31,6 +31,7 @@ from bridgelang.grounding.phrases import GroundingError, candidates, ground_obje
 from bridgelang.grounding.places import SIDE_DIRECTIONS, resolve_place
 from bridgelang.text.grammar import LanguageError, Skill, compile_clause, normalise
 
+# the grasp test the reference policy's skills use too (policies.scripted.skills)
 MIN_HELD_GAP = 0.0022  # finger gap: fully closed on nothing reads ~0.0014
 MIN_LIFT = 0.02  # m an object must rise for a grasp to count
 DRAWER_OPEN_Q, DRAWER_CLOSED_Q = -0.14, 0.0  # LIBERO's cabinets: Open is q < -0.14, Close q > 0

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# a grasp holds by the same test the oracle's subgoal predicates read (a bowl wall's finger gap is ~0.0035)
+from bridgelang.grounding.predicates import MIN_HELD_GAP, MIN_LIFT
 from bridgelang.policies.scripted import motion as m
 from bridgelang.policies.scripted.grasps import plan_grasp
 
@@ -19,8 +21,6 @@ LIFT_HEIGHT = 0.12  # m lifted after a grasp
 HAND_CLEARANCE = 0.03  # m: the empty hand's fingertips pass this far above obstacles
 CARRY_MARGIN = 0.06  # m: a carried object's bottom clears every obstacle on the way by this
 RELEASE_GAP = 0.015  # m: an object is let go this far above the surface under it
-MIN_HELD_GAP = 0.0022  # finger gap: fully closed on nothing reads ~0.0014; a bowl wall ~0.0035
-MIN_LIFT = 0.02  # m an object must rise for a grasp to count
 GRASP_TRIES = 3
 RETREAT, RETREAT_INSIDE = 0.06, 0.12  # m risen after letting go on a surface / into a container
 CLOSE_STEPS = 10  # the fingers need about this many steps to close on an object
