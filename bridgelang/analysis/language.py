@@ -27,6 +27,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from bridgelang.analysis.baselines import write_baseline
 from bridgelang.analysis.pairs import Paired, null_floor, outcomes, pair
 from bridgelang.analysis.stats import Rate
 from bridgelang.core.case import MAIN_SUITES, mode_order
@@ -75,12 +76,8 @@ def record_runs(run_dirs: list[Path], label: str, positive_control: bool, out_di
     head = {"kind": KIND, "label": label, "policy": policy, "policy_kind": policy_kind, "planner": planner,
             "planner_kind": planner_kind, "positive_control": positive_control, "config_hash": hashes[0],
             "sources": sources, "written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    rows = [episodes[k] for k in sorted(episodes)]
     path = Path(out_dir) / f"{label}.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    body = json.dumps(head, indent=2, sort_keys=True)[:-2]
-    lines = ",\n    ".join(json.dumps(e, sort_keys=True) for e in rows)
-    path.write_text(body + ',\n  "episodes": [\n    ' + lines + "\n  ]\n}\n")
+    write_baseline(path, {**head, "episodes": [episodes[k] for k in sorted(episodes)]})  # a recorded baseline's layout
     return path
 
 
