@@ -190,13 +190,13 @@ def run_episode(env, policy, case: Case, task: str, max_steps: int, protocol: Pr
         arm = case.arm
         if arm.sequenced and (planner is None or sequencing is None):
             raise ValueError(f"arm {arm.name!r} is sequenced: run_episode needs the planner and the sequencing options")
-        cameras = policy.info.needs_cameras or on_step is not None
         instruction = _settle_and_instruct(env, policy, case, task, protocol, timers, instruct, on_step)
         progress(env, 0)
         with timers.policy:
             policy.reset(instruction.instruction, outcome.scene_seed, suite=case.suite)
         if arm.sequenced:
-            sequencer = Sequencer(arm, case, task, instruction, planner, policy, sequencing, timers, cameras_after=cameras)
+            sequencer = Sequencer(arm, case, task, instruction, planner, policy, sequencing, timers,
+                                  cameras_after=policy.info.needs_cameras or on_step is not None)
             sequencer.after_step(env, 0)
         play_steps(env, policy, sequencer or instruction.instruction, max_steps, privileged=policy.info.privileged,
                    played=played, timers=timers, after_step=_after_step(on_step, watch, progress, sequencer))
