@@ -92,6 +92,26 @@ def test_one_label_is_one_configuration(tmp_path):
         lang.record_runs(runs, "x", positive_control=False, out_dir=tmp_path / "runs")
 
 
+def test_a_language_run_is_extended_by_later_runs_and_a_disagreeing_case_is_refused(tmp_path):
+    arms, replay, probe = _runs(tmp_path)
+    first = lang.record_runs([arms], "learned-state", positive_control=False, out_dir=tmp_path / "first")
+    both = lang.record_runs([first, replay, probe, arms], "learned-state", positive_control=False, out_dir=tmp_path / "both")
+    whole = lang.record_runs([arms, replay, probe], "learned-state", positive_control=False, out_dir=tmp_path / "whole")
+    extended, at_once = json.loads(both.read_text()), json.loads(whole.read_text())
+    assert extended["episodes"] == at_once["episodes"] and len(extended["episodes"]) == 50
+    assert [s["run_id"] for s in extended["sources"]] == ["arms", "replay", "probe"]  # the first's source kept once
+
+    lines = (arms / "episodes.jsonl").read_text().splitlines()
+    flipped = json.loads(lines[0])
+    flipped["success"] = not flipped["success"]
+    (arms / "episodes.jsonl").write_text("\n".join([json.dumps(flipped)] + lines[1:]) + "\n")
+    with pytest.raises(lang.LanguageError, match=r"recorded twice with different outcomes"):
+        lang.record_runs([first, arms], "learned-state", positive_control=False, out_dir=tmp_path / "bad")
+    (tmp_path / "other.json").write_text(json.dumps({"kind": "recorded-baseline"}))
+    with pytest.raises(lang.LanguageError, match="expected a run directory or a language run"):
+        lang.record_runs([tmp_path / "other.json"], "x", positive_control=False, out_dir=tmp_path / "bad")
+
+
 def test_a_runs_report_shows_its_contrasts_and_its_probe(tmp_path):
     from bridgelang.analysis.report import write_report
 

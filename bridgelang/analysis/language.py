@@ -57,16 +57,27 @@ class LanguageError(ValueError):
 # -- the language runs: compact, committed -------------------------------------------------------
 def record_runs(run_dirs: list[Path], label: str, positive_control: bool, out_dir: Path = RUNS_DIR) -> Path:
     """Write ``out_dir/<label>.json`` from bench runs of one policy configuration (its main
-    suites' arms, its ``none`` under another seed, its probe suites)."""
+    suites' arms, its ``none`` under another seed, its probe suites).
+
+    A source may also be a language run written before (``<label>.json``): its episodes and
+    sources are kept, so a policy's runs can be played over several sessions and recorded as they
+    finish. A case recorded twice must agree (outcome and trajectory hash): one configuration on
+    one CPU class plays a case the same way every time, and a disagreement is refused, naming it."""
     sources, episodes, kinds = [], {}, set()
-    for run_dir in map(Path, run_dirs):
-        meta, records = read_run(run_dir)
+    for source in map(Path, run_dirs):
+        if source.is_file():
+            doc = _language_run(source)
+            sources.extend(doc["sources"])
+            kinds.add(tuple(doc[k] for k in ("policy", "policy_kind", "planner", "planner_kind")))
+            for e in doc["episodes"]:
+                _keep(episodes, e, source)
+            continue
+        meta, records = read_run(source)
         sources.append({"run_id": meta.run_id, "commit": meta.commit, "config_hash": meta.config_hash,
                         "episodes": len(records), "versions": meta.versions})
         for r in records:
             kinds.add((r.policy, r.policy_kind, r.planner, r.planner_kind))
-            episodes[(r.suite, r.task_id, r.init_state, r.seed, r.mode)] = {k: getattr(r, k) for k in EPISODE_FIELDS}
-            episodes[(r.suite, r.task_id, r.init_state, r.seed, r.mode)]["success"] = r.succeeded
+            _keep(episodes, {**{k: getattr(r, k) for k in EPISODE_FIELDS}, "success": r.succeeded}, source)
     if len(kinds) != 1:
         raise LanguageError(f"the runs of one label must have one policy and planner; got {sorted(kinds)}")
     hashes = sorted({s["config_hash"] for s in sources})
@@ -75,10 +86,41 @@ def record_runs(run_dirs: list[Path], label: str, positive_control: bool, out_di
     (policy, policy_kind, planner, planner_kind), = kinds
     head = {"kind": KIND, "label": label, "policy": policy, "policy_kind": policy_kind, "planner": planner,
             "planner_kind": planner_kind, "positive_control": positive_control, "config_hash": hashes[0],
-            "sources": sources, "written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+            "sources": _unique_sources(sources), "written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     path = Path(out_dir) / f"{label}.json"
     write_baseline(path, {**head, "episodes": [episodes[k] for k in sorted(episodes)]})  # a recorded baseline's layout
     return path
+
+
+def _language_run(path: Path) -> dict:
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise LanguageError(f"{path}: expected a run directory or a language run (.json): {e}") from None
+    if not isinstance(doc, dict) or doc.get("kind") != KIND:
+        raise LanguageError(f"{path}: expected a run directory or a language run of kind {KIND!r}, "
+                            f"got kind {doc.get('kind') if isinstance(doc, dict) else type(doc).__name__!r}")
+    return doc
+
+
+def _keep(episodes: dict, episode: dict, source: Path) -> None:
+    key = tuple(episode[k] for k in ("suite", "task_id", "init_state", "seed", "mode"))
+    seen = episodes.get(key)
+    if seen is not None and (seen["success"], seen["trajectory_hash"]) != (episode["success"], episode["trajectory_hash"]):
+        raise LanguageError(f"{source}: the case {key} is recorded twice with different outcomes "
+                            f"(success {seen['success']} hash {seen['trajectory_hash']} against "
+                            f"{episode['success']} hash {episode['trajectory_hash']}): another CPU class or configuration")
+    episodes[key] = episode
+
+
+def _unique_sources(sources: list[dict]) -> list[dict]:
+    seen, out = set(), []
+    for s in sources:
+        key = (s["run_id"], s["commit"], s["episodes"])
+        if key not in seen:
+            seen.add(key)
+            out.append(s)
+    return out
 
 
 def read_language_runs(runs_dir: Path = RUNS_DIR) -> dict[str, tuple[dict, list[EpisodeRecord]]]:
