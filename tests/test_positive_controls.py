@@ -77,3 +77,71 @@ def test_a_demonstration_records_the_scene_planners_plan_of_its_scene():
 
     episodes, counts = collect_task("libero_goal", 8, CollectConfig(scenes=1, noisy_fraction=0.0))
     assert counts.kept == 1 and episodes[0].extra["plan"] == PLAN
+
+
+# -- subgoal segments: a learned-state policy that can be driven one subgoal at a time ----------
+TWO_STEP = "grasp bowl; place bowl on plate"
+SEGMENTS = [{"clause": 0, "start": 0}, {"clause": 1, "start": 8}]
+
+
+def test_each_frame_is_told_its_clause_as_a_sequenced_delivery_words_it(tmp_path):
+    from bridgelang.policies.learned.train import instructions_of
+    from bridgelang.text.fuse import subgoal_instruction
+
+    write_demo_set(tmp_path, 16, TASK, {"segments": SEGMENTS}, frames=20, task_id=8, plan=TWO_STEP)
+    episodes = read_episodes(tmp_path)
+    told = [instructions_of(e, "subgoal-segments") for e in episodes]
+    assert all(len(t) == 20 for t in told)
+    alone = [t for t in told if t[0] == "grasp bowl."]
+    with_task = [t for t in told if t[0] == subgoal_instruction(TASK, "sequenced_task", "grasp bowl")]
+    assert len(alone) + len(with_task) == 16 and 4 <= len(alone) <= 12  # both variants, seeded by the scene
+    assert alone[0] == ["grasp bowl."] * 8 + ["place bowl on plate."] * 12  # the clause in progress, frame by frame
+    assert with_task[0][8:] == [f"{TASK}? place bowl on plate."] * 12
+    assert told == [instructions_of(e, "subgoal-segments") for e in episodes]
+    plain = tmp_path / "plain"
+    write_demo_set(plain, 2, TASK, task_id=8, plan=TWO_STEP)
+    with pytest.raises(ValueError, match="no clause segments: collect the demonstrations with `collect-demos --follow plan`"):
+        instructions_of(read_episodes(plain)[0], "subgoal-segments")
+
+
+def test_a_subgoal_trained_policy_trains_and_hears_each_clause(tmp_path):
+    write_demo_set(tmp_path / "demos", 8, TASK, {"segments": SEGMENTS}, frames=20, task_id=8, plan=TWO_STEP)
+    meta = train(tmp_path / "demos", tmp_path / "ck", ModelConfig(**SMALL),
+                 TrainConfig(epochs=1, batch=16, val_fraction=0.25, instructions="subgoal-segments"), log=lambda *_: None)
+    assert meta["train"]["instructions"] == "subgoal-segments"
+    policy = LearnedStatePolicy(checkpoint=str(tmp_path / "ck"))
+    scene = load_snapshot(SCENES / "libero_goal-t08.json")
+    policy.reset("grasp bowl.", 7)
+    first = policy.act(_obs(scene, "grasp bowl."))
+    policy.reset("grasp bowl.", 7)
+    policy.set_instruction("place bowl on plate.")  # a sequenced delivery's next subgoal, no reset
+    assert not np.array_equal(first, policy.act(_obs(scene, "place bowl on plate.")))
+
+
+def test_plan_segments_label_each_run_of_one_skill_with_its_clause():
+    from bridgelang.demos.collect import plan_segments
+
+    class Expert:
+        followed, skills = "plan", ["pick", "place"]
+
+    assert plan_segments(Expert(), TWO_STEP, [0, 0, 0, 1, 1, 2, 2]) == [{"clause": 0, "start": 0}, {"clause": 1, "start": 3}]
+    assert plan_segments(Expert(), TWO_STEP, [1, 1]) == [{"clause": 1, "start": 0}]  # a skipped clause has no segment
+    Expert.followed = "task"
+    assert plan_segments(Expert(), TWO_STEP, [0, 1]) is None  # the expert fell back to the task sentence
+    Expert.followed, Expert.skills = "plan", ["place"]
+    assert plan_segments(Expert(), TWO_STEP, [0, 1]) is None  # not one skill per clause
+
+
+@pytest.mark.sim
+def test_a_demonstration_played_from_the_plan_is_split_at_the_experts_skill_boundaries():
+    from bridgelang.demos.collect import CollectConfig, collect_task
+
+    episodes, counts = collect_task("libero_goal", 8, CollectConfig(scenes=1, noisy_fraction=0.0, follow="plan"))
+    assert counts.kept == 1 and counts.no_plan == 0
+    ep = episodes[0]
+    assert ep.extra["plan"] == PLAN and ep.extra["segments"] == [{"clause": 0, "start": 0}]
+    libero_10, counts = collect_task("libero_10", 0, CollectConfig(scenes=1, noisy_fraction=0.0, follow="plan"))
+    segments = libero_10[0].extra["segments"]
+    assert [s["clause"] for s in segments] == sorted(s["clause"] for s in segments) and len(segments) >= 2
+    assert segments[0]["start"] == 0 and all(a["start"] < b["start"] for a, b in zip(segments, segments[1:]))
+    assert 0 < segments[-1]["start"] < len(libero_10[0])

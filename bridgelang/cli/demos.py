@@ -7,7 +7,7 @@ from pathlib import Path
 
 from bridgelang.cli.common import add, sim_arg, suites_list
 from bridgelang.core.case import MAIN_SUITES
-from bridgelang.demos.collect import CollectConfig, Collection, collect
+from bridgelang.demos.collect import FOLLOW, CollectConfig, Collection, collect
 from bridgelang.demos.recovery import RecoveryConfig, collect_recovery
 from bridgelang.envs.suites import check_suite
 from bridgelang.policies.learned.checkpoint import DEFAULT, WEIGHTS
@@ -52,7 +52,9 @@ def add_parsers(sub) -> None:
                         "read by attention (the token-reader control)")
     p.add_argument("--instructions", default="bare", choices=INSTRUCTIONS,
                    help="bare: each demonstration's task sentence; paraphrase-plan: the positive control's "
-                        "(its LIBERO-PRO paraphrase, the scene planner's plan appended on half)")
+                        "(its LIBERO-PRO paraphrase, the scene planner's plan appended on half); subgoal-segments: "
+                        "each frame its clause in progress, as a sequenced delivery words it (needs demonstrations "
+                        "collected with --follow plan, the default when this collects them)")
     p.add_argument("--seed", type=int, default=0, help="initialisation, split and batch order (default 0)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: more spin on small batches)")
     demo_args(p)
@@ -65,20 +67,31 @@ def demo_args(p) -> None:
     p.add_argument("--noise", type=float, default=0.1, help="std of the DART noise on the motion deltas (default 0.1)")
     p.add_argument("--noisy-fraction", type=float, default=0.5, help="share of the scenes played with noise (0.5)")
     p.add_argument("--workers", type=int, default=2, help="processes, one pinned core each (default 2)")
+    p.add_argument("--follow", choices=FOLLOW, default=None,
+                   help="what the expert is told: task (the bare task sentence; the default) or plan (the scene "
+                        "planner's plan, played clause by clause, each frame labelled with its clause)")
     sim_arg(p)
+
+
+def follow_of(args) -> str:
+    if args.follow is not None:
+        return args.follow
+    return "plan" if getattr(args, "instructions", "bare") == "subgoal-segments" else "task"
 
 
 def collect_demos(args, out: Path) -> Collection:
     suites = [check_suite(s) for s in suites_list(args.suites)]
     cfg = CollectConfig(scenes=args.scenes, seed=args.demo_seed, noise=args.noise, noisy_fraction=args.noisy_fraction,
-                        sim=args.sim)
+                        sim=args.sim, follow=follow_of(args))
+    told = "the plan, clause by clause" if cfg.follow == "plan" else "the task sentence"
     print(f"collecting demonstrations: {len(suites)} suites x {cfg.scenes} sampled scenes a task, the scripted reference "
-          f"policy, DART noise {cfg.noise} on {cfg.noisy_fraction:.0%} of the scenes, {args.workers} workers -> {out}",
+          f"policy told {told}, DART noise {cfg.noise} on {cfg.noisy_fraction:.0%} of the scenes, {args.workers} workers -> {out}",
           flush=True)
 
     def progress(suite, task_id, c):
         print(f"  {suite}-t{task_id:02d}: kept {c.kept}/{c.played} (failed {c.failed}, refused {c.refused}, "
-              f"errors {c.errors}; noisy kept {c.kept_noisy}/{c.played_noisy}), {c.frames} frames, "
+              f"errors {c.errors}; noisy kept {c.kept_noisy}/{c.played_noisy}"
+              + (f"; no clause-by-clause plan {c.no_plan}" if c.no_plan else "") + f"), {c.frames} frames, "
               f"{c.seconds:.0f} s" + (f"; first error: {c.first_error}" if c.first_error else ""), flush=True)
 
     summary = collect(out, suites, cfg, workers=args.workers, progress=progress)

@@ -36,7 +36,8 @@ from bridgelang.policies.learned.dataset import MAX_TOKENS, DatasetWriter, Episo
 from bridgelang.policies.learned.features import Layout, state_features, token_features
 from bridgelang.policies.scripted.policy import ScriptedPolicy
 from bridgelang.runner.rollout import play_steps, settle
-from bridgelang.text.clean import clean_plan
+from bridgelang.text.clean import clean_plan, subgoals_of
+from bridgelang.text.fuse import template
 
 
 def demo_seed(suite: str, task_id: int, k: int, seed: int) -> int:
@@ -52,8 +53,25 @@ class CollectConfig:
     noisy_fraction: float = 0.5
     protocol: str = "openvla"
     sim: str = DEFAULT_SIM
+    # what the expert is told: "task" (the bare task sentence) or "plan" (the scene planner's
+    # cleaned plan in the paper's template, executed clause by clause: each frame is labelled
+    # with the clause in progress, the segments a subgoal-following policy is trained on)
+    follow: str = "task"
+
+    def __post_init__(self):
+        if self.follow not in FOLLOW:
+            raise ValueError(f"follow must be one of {', '.join(FOLLOW)}, got {self.follow!r}")
+
+    def record(self) -> dict:
+        """As collection.json records it; ``follow`` only where it is not the default, so a default
+        collection's summary is what it was before the option existed."""
+        out = dataclasses.asdict(self)
+        if self.follow == "task":
+            del out["follow"]
+        return out
 
 
+FOLLOW = ("task", "plan")
 EVAL_STATE_TOLERANCE = 1e-6  # closer than this in every qpos coordinate counts as the same scene
 
 
@@ -100,6 +118,13 @@ class SceneCounts:
 class DemoCounts(SceneCounts):
     played_noisy: int = 0  # scenes played with DART noise on the motion deltas
     kept_noisy: int = 0
+    no_plan: int = 0  # follow=plan: scenes with no plan, or whose plan the expert could not follow clause by clause
+
+    def to_dict(self, *, total: bool = False) -> dict:
+        out = super().to_dict(total=total)
+        if not self.no_plan:  # a default collection's summary as before the count existed
+            del out["no_plan"]
+        return out
 
 
 @dataclass
@@ -185,23 +210,38 @@ def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Epi
 
     def play(env, task, protocol, k, seed, initial, layout):
         noisy = is_noisy(k, cfg.noisy_fraction)
+        plan = scene_plan(env.scene, task.language)
+        told = task.language
+        if cfg.follow == "plan":
+            if not plan:
+                counts.no_plan += 1
+                return False
+            told = template(task.language, plan)
         ep = Episode(suite, task_id, task.language, seed, cfg.noise if noisy else 0.0, layout.names, initial,
-                     extra={"plan": scene_plan(env.scene, task.language)})
+                     extra={"plan": plan})
         policy = ScriptedPolicy()
-        policy.reset(task.language, seed, suite=suite)
+        policy.reset(told, seed, suite=suite)
         rng = np.random.default_rng(seed)
+        skill_of_frame: list[int] = []
 
         def noise_and_record(obs, action):
             executed = action.copy()
             if noisy:
                 executed[:6] = np.clip(executed[:6] + rng.normal(0.0, cfg.noise, 6), -1.0, 1.0)
             ep.add(state_features(env.scene), token_features(env.scene, layout), action, executed)
+            skill_of_frame.append(policy.skill_index)
             return executed
 
-        played = play_steps(env, policy, task.language, protocol.max_steps_for(suite), privileged=True,
+        played = play_steps(env, policy, told, protocol.max_steps_for(suite), privileged=True,
                             before_step=noise_and_record)
         if not played.success:
             return None
+        if cfg.follow == "plan":
+            segments = plan_segments(policy, plan, skill_of_frame)
+            if segments is None:  # the expert fell back to the task sentence: no clause labels
+                counts.no_plan += 1
+                return False
+            ep.extra["segments"] = segments
         counts.kept_noisy += int(noisy)
         return ep
 
@@ -209,6 +249,23 @@ def collect_task(suite: str, task_id: int, cfg: CollectConfig) -> tuple[list[Epi
     counts = DemoCounts(played_noisy=sum(is_noisy(k, cfg.noisy_fraction) for k in range(cfg.scenes)))
     kept = play_sampled_scenes(suite, task_id, seeds, play, counts, protocol_name=cfg.protocol, sim=cfg.sim)
     return kept, counts
+
+
+def plan_segments(policy: ScriptedPolicy, plan: str, skill_of_frame: list[int]) -> list[dict] | None:
+    """Where each of the plan's clauses starts in an episode the expert played from the plan:
+    ``[{"clause": i, "start": frame}, ...]`` in frame order, one entry per run of frames of one
+    skill (a clause the expert skipped has none; frames after the last skill count to it). None
+    where the expert did not execute the plan clause by clause (it followed the task sentence, or
+    the plan compiled to another number of skills than it has clauses)."""
+    clauses = subgoals_of(plan)
+    if policy.followed != "plan" or len(policy.skills) != len(clauses) or not skill_of_frame:
+        return None
+    segments: list[dict] = []
+    for frame, skill in enumerate(skill_of_frame):
+        clause = min(skill if skill is not None else 0, len(clauses) - 1)
+        if not segments or segments[-1]["clause"] != clause:
+            segments.append({"clause": clause, "start": frame})
+    return segments
 
 
 def scene_plan(scene, task: str) -> str | None:
@@ -249,7 +306,7 @@ def collect_into(root, suites: list[str], jobs: list[tuple], worker, counts_type
 def collect(root, suites: list[str], cfg: CollectConfig, workers: int = 2, progress=None) -> Collection:
     """Collect every task of ``suites`` into the data set at ``root``; returns the collection summary."""
     jobs = [(s, t.task_id, cfg) for s in suites for t in tasks(s)]
-    return collect_into(root, suites, jobs, _collect_one, DemoCounts, workers, progress, config=dataclasses.asdict(cfg))
+    return collect_into(root, suites, jobs, _collect_one, DemoCounts, workers, progress, config=cfg.record())
 
 
 def _pin_worker() -> None:

@@ -35,7 +35,7 @@ from bridgelang.grounding.predicates import PredicateError, Watch, clause_predic
 from bridgelang.options import coerce, filled, option
 from bridgelang.runner.instruct import FIRST_FRAME_CAMERA
 from bridgelang.runner.stall import StallRule, StallWatch
-from bridgelang.text.clean import SEPARATOR, clean_plan
+from bridgelang.text.clean import clean_plan, subgoals_of
 from bridgelang.text.fuse import subgoal_instruction
 
 DETECTOR_KINDS = {"oracle": "oracle", "stall": "non-privileged"}
@@ -75,10 +75,6 @@ class SequencingOptions:
 
 def sequencing_options(given: dict | None) -> SequencingOptions:
     return coerce(SequencingOptions, given, "sequencing")
-
-
-def subgoals_of(cleaned: str | None) -> list[str]:
-    return [c.strip() for c in (cleaned or "").split(SEPARATOR) if c.strip()]
 
 
 def tell(policy, text: str, seed: int, suite: str) -> str:

@@ -61,6 +61,11 @@ def clauses_of(text: str) -> list[str]:
     return out
 
 
+def subgoals_of(cleaned: str | None) -> list[str]:
+    """A cleaned plan's subgoals, in order (what ``clean_plan`` joined with ``SEPARATOR``)."""
+    return [c.strip() for c in (cleaned or "").split(SEPARATOR) if c.strip()]
+
+
 def normalise_clause(text: str) -> str:
     words = plain_words(text).split()
     while words and (words[0].isdigit() or (words[0] == "step" and len(words) > 1 and words[1].isdigit())):

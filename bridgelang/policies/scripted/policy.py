@@ -66,6 +66,7 @@ class ScriptedPolicy:
         self._program = None
         self.followed = None  # "plan" or "task": which part of the instruction was executed
         self.skills: list[Skill] = []
+        self.skill_index: int | None = None  # the skill in progress (len(skills) once all are done): demos' segments
         self.unsupported: list[str] = []
         self._hand, self._memory, self._grip = sk.Hand(), {"last": None, "target": None}, m.OPEN
         self._next: str | None = None  # an instruction given mid-episode, run once the skill in progress ends
@@ -79,6 +80,7 @@ class ScriptedPolicy:
     def reset(self, instruction: str, seed: int, *, suite: str = "") -> None:
         self.instruction = instruction
         self._program = None
+        self.skill_index = None
         self.unsupported = []
         self._hand, self._memory, self._grip = sk.Hand(), {"last": None, "target": None}, m.OPEN
         self._next = None
@@ -140,7 +142,9 @@ class ScriptedPolicy:
             if skill.verb in self.disabled_skills:
                 continue
             memory["later"] = self.skills[i + 1:]
+            self.skill_index = i
             yield from self._execute(scene, hand, memory, skill)
+        self.skill_index = len(self.skills)
         while self._next is None:  # done: hold still, holding what is held (a "grasp" instruction's object stays in the hand)
             yield m.action(scene, scene.eef_pos(), m.down(hand.yaw), m.CLOSE if hand.held else m.OPEN)
 
