@@ -112,6 +112,16 @@ def test_a_language_run_is_extended_by_later_runs_and_a_disagreeing_case_is_refu
         lang.record_runs([tmp_path / "other.json"], "x", positive_control=False, out_dir=tmp_path / "bad")
 
 
+def test_one_label_is_one_cpu_class(tmp_path):
+    runs = _runs(tmp_path)
+    for run, cpu in zip(runs, ["x86-64-avx512-amd", "x86-64-avx2-intel", "x86-64-avx512-amd"]):
+        meta = json.loads((run / "run.json").read_text())
+        (run / "run.json").write_text(json.dumps({**meta, "versions": {"cpu_class": cpu}}))
+    with pytest.raises(lang.LanguageError, match="one CPU class .*x86-64-avx2-intel, x86-64-avx512-amd"):
+        lang.record_runs(runs, "x", positive_control=False, out_dir=tmp_path / "runs")
+    lang.record_runs([runs[0], runs[2]], "x", positive_control=False, out_dir=tmp_path / "runs")
+
+
 def test_a_runs_report_shows_its_contrasts_and_its_probe(tmp_path):
     from bridgelang.analysis.report import write_report
 

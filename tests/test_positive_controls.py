@@ -88,13 +88,14 @@ def test_each_frame_is_told_its_clause_as_a_sequenced_delivery_words_it(tmp_path
     from bridgelang.policies.learned.train import instructions_of
     from bridgelang.text.fuse import subgoal_instruction
 
-    write_demo_set(tmp_path, 16, TASK, {"segments": SEGMENTS}, frames=20, task_id=8, plan=TWO_STEP)
+    write_demo_set(tmp_path, 24, TASK, {"segments": SEGMENTS}, frames=20, task_id=8, plan=TWO_STEP)
     episodes = read_episodes(tmp_path)
     told = [instructions_of(e, "subgoal-segments") for e in episodes]
     assert all(len(t) == 20 for t in told)
     alone = [t for t in told if t[0] == "grasp bowl."]
     with_task = [t for t in told if t[0] == subgoal_instruction(TASK, "sequenced_task", "grasp bowl")]
-    assert len(alone) + len(with_task) == 16 and 4 <= len(alone) <= 12  # both variants, seeded by the scene
+    bare = [t for t in told if t == [TASK] * 20]  # the none arm's instruction, on every frame
+    assert len(alone) + len(with_task) + len(bare) == 24 and min(len(alone), len(with_task), len(bare)) >= 2
     assert alone[0] == ["grasp bowl."] * 8 + ["place bowl on plate."] * 12  # the clause in progress, frame by frame
     assert with_task[0][8:] == [f"{TASK}? place bowl on plate."] * 12
     assert told == [instructions_of(e, "subgoal-segments") for e in episodes]

@@ -31,6 +31,7 @@ from bridgelang.analysis.baselines import write_baseline
 from bridgelang.analysis.pairs import Paired, null_floor, outcomes, pair
 from bridgelang.analysis.stats import Rate
 from bridgelang.core.case import MAIN_SUITES, mode_order
+from bridgelang.core.cpu import UNKNOWN
 from bridgelang.core.record import EpisodeRecord
 from bridgelang.core.store import read_run
 
@@ -83,6 +84,10 @@ def record_runs(run_dirs: list[Path], label: str, positive_control: bool, out_di
     hashes = sorted({s["config_hash"] for s in sources})
     if len(hashes) != 1:
         raise LanguageError(f"the runs of one label must share a config hash; got {hashes}")
+    classes = sorted({str((s.get("versions") or {}).get("cpu_class", UNKNOWN)) for s in sources})
+    if len(classes) != 1:  # a replay on another class flips cases by rounding alone: no null floor
+        raise LanguageError(f"the runs of one label must come from one CPU class (trajectories replay only on "
+                            f"their own); got {', '.join(classes)}")
     (policy, policy_kind, planner, planner_kind), = kinds
     head = {"kind": KIND, "label": label, "policy": policy, "policy_kind": policy_kind, "planner": planner,
             "planner_kind": planner_kind, "positive_control": positive_control, "config_hash": hashes[0],

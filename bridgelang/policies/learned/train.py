@@ -65,20 +65,27 @@ def segment_instructions(episode: dict) -> list[str]:
     """``subgoal-segments``: a policy driven one subgoal at a time (``--delivery sequenced``) is
     told the clause in progress, so each frame of a demonstration the expert played from the plan
     (``collect-demos --follow plan``) is told its own clause, exactly as a sequenced delivery
-    words it (``text.fuse.subgoal_instruction``): the clause alone on half of the episodes
-    (``sequenced``), after the task sentence on the other half (``sequenced_task``), seeded by the
-    scene."""
+    words it (``text.fuse.subgoal_instruction``). A third of the episodes each (seeded by the
+    scene): the clause alone (``sequenced``), the clause after the task sentence
+    (``sequenced_task``), and the bare task sentence on every frame, so that the same policy's
+    ``none`` arm is told what it was trained on too and the comparison with it is fair."""
     segments, plan = episode.get("segments"), episode.get("plan")
     if not segments or not plan:
         raise ValueError(f"episode {episode['episode_index']} has no clause segments: collect the demonstrations "
                          "with `collect-demos --follow plan` (the expert plays the plan clause by clause)")
+    task = episode["tasks"][0]
+    form = SEGMENT_FORMS[derive_seed(INSTRUCTION_DRAW, episode["scene_seed"]) % len(SEGMENT_FORMS)]
+    if form == "task":
+        return [task] * episode["length"]
     clauses = subgoals_of(plan)
-    delivery = "sequenced_task" if derive_seed(INSTRUCTION_DRAW, episode["scene_seed"]) % 2 == 1 else "sequenced"
     told: list[str] = []
     ends = [s["start"] for s in segments[1:]] + [episode["length"]]
     for segment, end in zip(segments, ends):
-        told += [subgoal_instruction(episode["tasks"][0], delivery, clauses[segment["clause"]])] * (end - segment["start"])
+        told += [subgoal_instruction(task, form, clauses[segment["clause"]])] * (end - segment["start"])
     return told
+
+
+SEGMENT_FORMS = ("sequenced", "sequenced_task", "task")
 
 
 def instruction_of(episode: dict, instructions: str) -> str:
