@@ -108,7 +108,7 @@ def test_a_language_run_is_extended_by_later_runs_and_a_disagreeing_case_is_refu
     with pytest.raises(lang.LanguageError, match=r"recorded twice with different outcomes"):
         lang.record_runs([first, arms], "learned-state", positive_control=False, out_dir=tmp_path / "bad")
     (tmp_path / "other.json").write_text(json.dumps({"kind": "recorded-baseline"}))
-    with pytest.raises(lang.LanguageError, match="expected a run directory or a language run"):
+    with pytest.raises(lang.LanguageError, match="expected a run directory or a compact run of kind .language-runs."):
         lang.record_runs([tmp_path / "other.json"], "x", positive_control=False, out_dir=tmp_path / "bad")
 
 

@@ -23,17 +23,14 @@ nothing that is not computed from the runs (a test recomputes it from the commit
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from bridgelang.analysis.baselines import write_baseline
+from bridgelang.analysis.compact_runs import CompactRunError, read_compact, record_compact
 from bridgelang.analysis.pairs import Paired, null_floor, outcomes, pair
 from bridgelang.analysis.stats import Rate
 from bridgelang.core.case import MAIN_SUITES, mode_order
-from bridgelang.core.cpu import UNKNOWN
 from bridgelang.core.record import EpisodeRecord
-from bridgelang.core.store import read_run
 
 KIND = "language-runs"
 RUNS_DIR = Path("baselines") / "language" / "runs"
@@ -58,89 +55,21 @@ class LanguageError(ValueError):
 # -- the language runs: compact, committed -------------------------------------------------------
 def record_runs(run_dirs: list[Path], label: str, positive_control: bool, out_dir: Path = RUNS_DIR) -> Path:
     """Write ``out_dir/<label>.json`` from bench runs of one policy configuration (its main
-    suites' arms, its ``none`` under another seed, its probe suites).
-
-    A source may also be a language run written before (``<label>.json``): its episodes and
-    sources are kept, so a policy's runs can be played over several sessions and recorded as they
-    finish. A case recorded twice must agree (outcome and trajectory hash): one configuration on
-    one CPU class plays a case the same way every time, and a disagreement is refused, naming it."""
-    sources, episodes, kinds = [], {}, set()
-    for source in map(Path, run_dirs):
-        if source.is_file():
-            doc = _language_run(source)
-            sources.extend(doc["sources"])
-            kinds.add(tuple(doc[k] for k in ("policy", "policy_kind", "planner", "planner_kind")))
-            for e in doc["episodes"]:
-                _keep(episodes, e, source)
-            continue
-        meta, records = read_run(source)
-        sources.append({"run_id": meta.run_id, "commit": meta.commit, "config_hash": meta.config_hash,
-                        "episodes": len(records), "versions": meta.versions})
-        for r in records:
-            kinds.add((r.policy, r.policy_kind, r.planner, r.planner_kind))
-            _keep(episodes, {**{k: getattr(r, k) for k in EPISODE_FIELDS}, "success": r.succeeded}, source)
-    if len(kinds) != 1:
-        raise LanguageError(f"the runs of one label must have one policy and planner; got {sorted(kinds)}")
-    hashes = sorted({s["config_hash"] for s in sources})
-    if len(hashes) != 1:
-        raise LanguageError(f"the runs of one label must share a config hash; got {hashes}")
-    classes = sorted({str((s.get("versions") or {}).get("cpu_class", UNKNOWN)) for s in sources})
-    if len(classes) != 1:  # a replay on another class flips cases by rounding alone: no null floor
-        raise LanguageError(f"the runs of one label must come from one CPU class (trajectories replay only on "
-                            f"their own); got {', '.join(classes)}")
-    (policy, policy_kind, planner, planner_kind), = kinds
-    head = {"kind": KIND, "label": label, "policy": policy, "policy_kind": policy_kind, "planner": planner,
-            "planner_kind": planner_kind, "positive_control": positive_control, "config_hash": hashes[0],
-            "sources": _unique_sources(sources), "written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    path = Path(out_dir) / f"{label}.json"
-    write_baseline(path, {**head, "episodes": [episodes[k] for k in sorted(episodes)]})  # a recorded baseline's layout
-    return path
-
-
-def _language_run(path: Path) -> dict:
+    suites' arms, its ``none`` under another seed, its probe suites), or from a language run
+    written before and the runs that extend it (``analysis.compact_runs``)."""
     try:
-        doc = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise LanguageError(f"{path}: expected a run directory or a language run (.json): {e}") from None
-    if not isinstance(doc, dict) or doc.get("kind") != KIND:
-        raise LanguageError(f"{path}: expected a run directory or a language run of kind {KIND!r}, "
-                            f"got kind {doc.get('kind') if isinstance(doc, dict) else type(doc).__name__!r}")
-    return doc
-
-
-def _keep(episodes: dict, episode: dict, source: Path) -> None:
-    key = tuple(episode[k] for k in ("suite", "task_id", "init_state", "seed", "mode"))
-    seen = episodes.get(key)
-    if seen is not None and (seen["success"], seen["trajectory_hash"]) != (episode["success"], episode["trajectory_hash"]):
-        raise LanguageError(f"{source}: the case {key} is recorded twice with different outcomes "
-                            f"(success {seen['success']} hash {seen['trajectory_hash']} against "
-                            f"{episode['success']} hash {episode['trajectory_hash']}): another CPU class or configuration")
-    episodes[key] = episode
-
-
-def _unique_sources(sources: list[dict]) -> list[dict]:
-    seen, out = set(), []
-    for s in sources:
-        key = (s["run_id"], s["commit"], s["episodes"])
-        if key not in seen:
-            seen.add(key)
-            out.append(s)
-    return out
+        return record_compact(run_dirs, kind=KIND, label=label, fields=EPISODE_FIELDS,
+                              head={"positive_control": positive_control}, out_dir=out_dir)
+    except CompactRunError as e:
+        raise LanguageError(str(e)) from None
 
 
 def read_language_runs(runs_dir: Path = RUNS_DIR) -> dict[str, tuple[dict, list[EpisodeRecord]]]:
     """label -> (the file's head, its episodes as records)."""
-    out = {}
-    for path in sorted(Path(runs_dir).glob("*.json")):
-        doc = json.loads(path.read_text())
-        if doc.get("kind") != KIND:
-            raise LanguageError(f"{path}: expected kind {KIND!r}, got {doc.get('kind')!r}")
-        head = {k: v for k, v in doc.items() if k != "episodes"}
-        labels = {k: head[k] for k in ("policy", "policy_kind", "planner", "planner_kind")}
-        out[doc["label"]] = (head, [EpisodeRecord.from_dict({**e, **labels}) for e in doc["episodes"]])
-    if not out:
-        raise LanguageError(f"no language runs in {runs_dir}: write them with `bridgelang language record`")
-    return out
+    try:
+        return read_compact(runs_dir, KIND, "bridgelang language record")
+    except CompactRunError as e:
+        raise LanguageError(str(e)) from None
 
 
 # -- the figures ---------------------------------------------------------------------------------

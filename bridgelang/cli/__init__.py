@@ -10,11 +10,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from bridgelang.cli import catalog, datasets, demos, exporting, gating, language, planning, runs, sequential, serving
+from bridgelang.cli import (catalog, datasets, delivery, demos, exporting, gating, language, planning, runs, sequential,
+                            serving)
 from bridgelang.cli.common import formatter
 from bridgelang.core.errors import StoreError
 
-GROUPS = (catalog, runs, sequential, exporting, gating, language, planning, serving, datasets, demos)
+GROUPS = (catalog, runs, sequential, exporting, gating, language, delivery, planning, serving, datasets, demos)
 DESCRIPTION = "The Plug-and-Think planner and its LIBERO benchmark harness (the bench itself: pytest bench)."
 
 

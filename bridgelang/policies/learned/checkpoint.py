@@ -15,7 +15,8 @@ DEFAULT = Path(__file__).resolve().parent / "checkpoint"
 # the shipped checkpoints by name (``--policy-option checkpoint=recovery``); any other value is a path
 NAMED = {"shipped": DEFAULT, "recovery": DEFAULT.parent / "checkpoint-recovery",
          # the positive controls of the language instrument (docs/learned-state.md)
-         "token-reader": DEFAULT.parent / "checkpoint-token-reader", "plan-trained": DEFAULT.parent / "checkpoint-plan-trained"}
+         "token-reader": DEFAULT.parent / "checkpoint-token-reader", "plan-trained": DEFAULT.parent / "checkpoint-plan-trained",
+         "subgoal-segments": DEFAULT.parent / "checkpoint-subgoal-segments"}
 WEIGHTS, META = "model.pt", "checkpoint.json"
 
 
