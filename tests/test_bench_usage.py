@@ -18,7 +18,7 @@ from bridgelang.runner.shards import parse_shard
 
 ROOT = Path(__file__).resolve().parents[1]
 GOOD = {"--suites": "libero_goal,libero_10", "--modes": "none,cleaned", "--policy": "scripted", "--planner": "scene",
-        "--policy-option": [], "--planner-option": [], "--protocol": "openvla", "--sim": "fast", "--episodes": 5,
+        "--policy-option": [], "--planner-option": [], "--protocol": "openvla", "--sim": "fast", "--reset": "full", "--episodes": 5,
         "--init-states": "", "--seeds": "7", "--shard": None, "--video": "none",
         "--plan-cache": "reports/plan_cache.sqlite", "--reports-dir": "reports", "--baselines-dir": "baselines",
         "--run-id": None, "--resume": None, "--gate-against": None}

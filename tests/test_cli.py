@@ -23,7 +23,7 @@ def test_the_documented_command_list_is_the_parsers_help():
     shown = bridgelang("--help")
     assert shown.returncode == 0 and shown.stdout.strip() in docs.PAGE.read_text()
     commands = docs.subparsers(build_parser())
-    assert len(commands) == 25 and all(f"\n## {name}\n" in docs.PAGE.read_text() for name in commands)
+    assert len(commands) == 26 and all(f"\n## {name}\n" in docs.PAGE.read_text() for name in commands)
 
 
 @pytest.mark.parametrize("args, message", [

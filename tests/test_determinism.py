@@ -85,3 +85,31 @@ def test_a_case_gives_the_same_trajectory_on_another_worker_and_in_another_order
             play(env, suite, task_id, 3)
             ours[f"{suite}/{task_id}"] = play(env, suite, task_id, 0)
     assert ours == theirs
+
+
+# -- the kept reset (envs.kept_reset): the same episodes as after LIBERO's full hard reset ------
+def kept_params():
+    out = []
+    for suite in available_suites():
+        if suite in ORIGINAL_SUITES:
+            n = len(tasks(suite))
+            for task_id in range(n):
+                default = suite != "libero_90" and task_id in (0, n - 1)
+                marks = () if default else (pytest.mark.slow,)
+                out.append(pytest.param(suite, task_id, id=f"{suite}-t{task_id:02d}", marks=marks))
+        else:
+            out.append(pytest.param(suite, 0, id=f"{suite}-t00", marks=pytest.mark.slow))
+    return out
+
+
+@pytest.mark.parametrize("suite, task_id", kept_params())
+def test_the_kept_reset_plays_the_episodes_of_the_full_reset(suite, task_id):
+    from bridgelang.envs.libero_env import LiberoEnv
+
+    task = tasks(suite)[task_id]
+    hashes = {}
+    for path in ("full", "kept"):
+        with LiberoEnv(task, cameras=False, reset=path) as env:
+            hashes[path] = [play(env, suite, task_id, i) for i in (0, 1, 2, 0)]
+    assert hashes["kept"] == hashes["full"], f"{suite} t{task_id:02d}: the kept reset played other episodes"
+    assert len(set(hashes["kept"][:3])) == 3  # three init states: three episodes the hash tells apart

@@ -133,6 +133,7 @@ class EpisodeRecord:
     planner_kind: str = ""
     protocol: str = ""
     sim: str = "stock"  # the simulator path (envs.protocol.SIM_PATHS); records older than the others are stock
+    reset: str = "full"  # the reset path (envs.kept_reset.RESETS); records older than the kept reset are full
     max_steps: int = 0
     # the outcome
     success: bool = False  # the environment's own check_success

@@ -30,6 +30,7 @@ import numpy as np
 from bridgelang.core.observation import Observation
 from bridgelang.envs import runtime
 from bridgelang.envs.fast_step import READ_OBSERVABLES, FastStepper
+from bridgelang.envs.kept_reset import DEFAULT_RESET, KeptModel, check_reset
 from bridgelang.envs.protocol import DEFAULT_SIM, check_sim
 from bridgelang.envs.scene import SceneView
 from bridgelang.envs.suites import TaskSpec, goal_conjuncts, init_states
@@ -45,8 +46,9 @@ def seed_global_random(seed: int) -> None:
 
 class LiberoEnv:
     def __init__(self, task: TaskSpec, *, cameras: bool, camera_size: int = 256, env_seed: int = 0,
-                 camera_names: tuple[str, ...] = CAMERAS, sim: str = DEFAULT_SIM):
+                 camera_names: tuple[str, ...] = CAMERAS, sim: str = DEFAULT_SIM, reset: str = DEFAULT_RESET):
         check_sim(sim)
+        check_reset(reset)
         runtime.prepare()
         from libero.libero.envs.env_wrapper import ControlEnv
 
@@ -65,6 +67,8 @@ class LiberoEnv:
         self._rendering = cameras
         self.sim = sim
         self._stepper = None
+        self.reset_path = reset
+        self._kept = KeptModel.watch(self._env.env) if reset == "kept" else None
 
     @property
     def n_init_states(self) -> int:
@@ -89,9 +93,17 @@ class LiberoEnv:
 
     def _seeded_reset(self, scene_seed: int) -> dict:
         self.set_cameras(True)  # robosuite keeps an observable's enabled flag across resets
-        del self._env.env.object_property_initializers[self._n_property_samplers:]
+        samplers = self._env.env.object_property_initializers
+        if self._kept is not None and self._kept.ready:
+            # the samplers a hard reset would sample: its _load_model appends one to the list cut back below
+            del samplers[self._kept_samplers:]
+            seed_global_random(scene_seed)
+            return self._kept.reset(self._env.env)
+        del samplers[self._n_property_samplers:]
         seed_global_random(scene_seed)
-        return self._env.reset()
+        raw = self._env.reset()
+        self._kept_samplers = len(samplers)
+        return raw
 
     def _after_reset(self) -> None:
         self._scene = SceneView(self._env)  # hard resets rebuild the model: ids may change

@@ -28,6 +28,7 @@ from bridgelang.core.case import DEFAULT_SEED, DELIVERIES, DETECTORS, MAIN_SUITE
 from bridgelang.core.record import SIMULATOR_PACKAGES, versions
 from bridgelang.core.run import CaseSelection, Resumed, RunMeta, record_differences
 from bridgelang.core.store import git_commit
+from bridgelang.envs.kept_reset import DEFAULT_RESET, check_reset
 from bridgelang.envs.protocol import DEFAULT_SIM, check_sim, get_protocol
 from bridgelang.envs.suites import N_INIT_STATES, check_suite
 from bridgelang.planners import PLANNERS
@@ -55,11 +56,13 @@ class RunConfig:
     planner_options: dict = field(default_factory=dict)  # e.g. {"model_path": ...} (hf); stored filled in
     simulator: dict = field(default_factory=simulator_versions)
     sim: str = DEFAULT_SIM  # the simulator path (envs.protocol.SIM_PATHS)
+    reset: str = DEFAULT_RESET  # the reset path (envs.kept_reset.RESETS): LIBERO's full rebuild, or the kept model
     served: dict = field(default_factory=dict)  # what the policy's server said it hosts (``with_served``)
     sequencing: dict = field(default_factory=dict)  # the sequenced arms' detectors and replanning; stored filled in
 
     def __post_init__(self):
         check_sim(self.sim)
+        check_reset(self.reset)
         POLICIES.check(self.policy)
         PLANNERS.check(self.planner)
         get_protocol(self.protocol)
@@ -100,6 +103,8 @@ class RunConfig:
             del record["sequencing"]
         if record["sim"] == "stock":  # the path every run before the others existed used: their hashes stay
             del record["sim"]
+        if record["reset"] == "full":  # likewise LIBERO's own reset
+            del record["reset"]
         return record
 
     @property
@@ -117,7 +122,7 @@ class RunConfig:
         """The configuration a run.json's ``run_config`` names, on this machine's simulator."""
         return cls(**{k: record[k] for k in ("policy", "planner", "protocol")},
                    policy_options=record.get("policy_options", {}), planner_options=record.get("planner_options", {}),
-                   sim=record.get("sim", "stock"), served=record.get("served", {}),
+                   sim=record.get("sim", "stock"), reset=record.get("reset", "full"), served=record.get("served", {}),
                    sequencing=record.get("sequencing", {}))
 
 
@@ -141,8 +146,9 @@ def _normalised(record: dict) -> dict:
     """The record with its options as this code fills them in (everything else as recorded)."""
     if not record:
         return {}
-    # recorded before the simulator paths, or before servers said what they host
-    record = {**record, "sim": record.get("sim", "stock"), "served": record.get("served", {})}
+    # recorded before the simulator paths, the reset paths, or before servers said what they host
+    record = {**record, "sim": record.get("sim", "stock"), "reset": record.get("reset", "full"),
+              "served": record.get("served", {})}
     try:
         read = RunConfig.from_record(record)
     except (ValueError, KeyError, TypeError):
@@ -193,14 +199,14 @@ class BenchConfig:
     @classmethod
     def from_options(cls, *, suites, modes, episodes, init_states, seeds, policy, planner, protocol,
                      planner_options=None, policy_options=None, sim=DEFAULT_SIM, delivery="append", detector="oracle",
-                     sequencing=None):
+                     sequencing=None, reset=DEFAULT_RESET):
         if init_states:
             states = tuple(_ints(init_states, "--init-states"))
         else:
             if episodes < 1 or episodes > N_INIT_STATES:
                 raise ValueError(f"--episodes must be 1..{N_INIT_STATES}, got {episodes}")
             states = tuple(range(episodes))
-        run = RunConfig(policy=policy, planner=planner, protocol=protocol, sim=sim,
+        run = RunConfig(policy=policy, planner=planner, protocol=protocol, sim=sim, reset=reset,
                         policy_options=dict(policy_options or {}), planner_options=dict(planner_options or {}),
                         sequencing=dict(sequencing or {}))
         deliveries = _names(delivery, "--delivery", DELIVERIES)

@@ -13,6 +13,7 @@ from pathlib import Path
 from bridgelang.core.case import Case, donor_task
 from bridgelang.core.record import EpisodeRecord, versions
 from bridgelang.core.store import RECORDS, append_record
+from bridgelang.envs.kept_reset import DEFAULT_RESET
 from bridgelang.envs.libero_env import CAMERAS, LiberoEnv
 from bridgelang.envs.protocol import DEFAULT_SIM, get_protocol
 from bridgelang.envs.suites import get_task, tasks
@@ -28,8 +29,9 @@ from bridgelang.runner.video import VideoRecorder, write_live_video
 class EnvPool:
     """Holds at most one env: the current task's."""
 
-    def __init__(self, cameras: bool, camera_size: int, env_seed: int, camera_names=None, sim: str = DEFAULT_SIM):
-        self.cameras, self.camera_size, self.env_seed, self.sim = cameras, camera_size, env_seed, sim
+    def __init__(self, cameras: bool, camera_size: int, env_seed: int, camera_names=None, sim: str = DEFAULT_SIM,
+                 reset: str = DEFAULT_RESET):
+        self.cameras, self.camera_size, self.env_seed, self.sim, self.reset = cameras, camera_size, env_seed, sim, reset
         self.camera_names = camera_names
         self._key, self._env = None, None
         self.built = 0
@@ -38,7 +40,7 @@ class EnvPool:
         if self._key != task.key:
             self.close()
             self._env = LiberoEnv(task, cameras=self.cameras, camera_size=self.camera_size, env_seed=self.env_seed,
-                                  camera_names=self.camera_names or CAMERAS, sim=self.sim)
+                                  camera_names=self.camera_names or CAMERAS, sim=self.sim, reset=self.reset)
             self._key = task.key
             self.built += 1
         return self._env
@@ -95,10 +97,11 @@ class BenchSession:
         if cameras is None:
             cameras = self.policy.info.needs_cameras or self.planner.info.needs_image
         self.envs = EnvPool(cameras, self.protocol.camera_size, self.protocol.env_seed, camera_names,
-                            sim=self.run_config.sim)
+                            sim=self.run_config.sim, reset=self.run_config.reset)
         self.config_hash = self.run_config.hash
         self.donors = DonorFrames(EnvPool(self.planner.info.needs_image, self.protocol.camera_size, self.protocol.env_seed,
-                                          sim=self.run_config.sim), self.protocol, self.planner.info)
+                                          sim=self.run_config.sim, reset=self.run_config.reset), self.protocol,
+                                  self.planner.info)
         # A camera-on policy's episode is filmed as it is played: its frames are rendered anyway, and
         # replaying a model behind a server is not guaranteed to retrace the episode.
         self.live_video = video if video != "none" and self.policy.info.needs_cameras else "none"
@@ -132,7 +135,8 @@ class BenchSession:
             suite=case.suite, task_id=case.task_id, init_state=case.init_state, seed=case.seed, mode=case.mode,
             run_id=self.run_id, config_hash=self.config_hash, task=task.language,
             policy=info.name, policy_kind=info.kind, planner=pinfo.name, planner_kind=pinfo.kind,
-            protocol=self.protocol.name, sim=self.run_config.sim, max_steps=max_steps, versions=versions(),
+            protocol=self.protocol.name, sim=self.run_config.sim, reset=self.run_config.reset, max_steps=max_steps,
+            versions=versions(),
             shortcut_task=task.shortcut_key or None, **fields_of(instruction), **fields_of(outcome))
 
     def close(self) -> None:
