@@ -1,0 +1,166 @@
+"""Whole episodes, reset to last step: the stock step with LIBERO's full reset, the fast step
+with the full reset, and the fast step with the kept reset (``envs.kept_reset``), on the same cases.
+
+    .venv/bin/python benchmarks/episode_speed.py [--quick] [--suites ...] [--inits 0-4] [--camera-cases 8]
+        [--workers 2] [--out reports/episode_speed]
+
+Every case (suite, task, init state; mode none, seed 7, the scripted reference policy, no
+planner) is played on each arm by the same worker, task by task and arm after arm, each arm
+with an env of its own kept across the task's cases (as the bench keeps one per worker), so the
+kept reset's saving is what a bench run sees: a task's first episode builds the env on every
+arm, the next ones reset it. A case's time is the whole ``BenchSession.play``: the reset, the
+settle and every step. Camera-on episodes (the protocol's two 256-px views rendered every step,
+as a VLA policy is served them) are played on ``--camera-cases`` cases with the full and the kept
+reset. Workers are processes pinned to a core each, one thread.
+
+Trajectory hashes of the kept reset are compared with the full reset's on the same step path:
+``identical`` counts the cases whose hashes are equal (camera-off and camera-on cases both).
+
+The per-case times and hashes go to ``OUT/episode_speed.json``; the last line is
+``episode_speedup=<x> camera_speedup=<y> identical=<k>/<n>``: the stock step + full reset's
+total time over the fast step + kept reset's, the camera-on full reset's over the camera-on
+kept reset's, and the equal hashes. ``--quick``: 8 cases (two tasks of each main suite, init
+states 0 and 1) and 4 camera-on cases, a few minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bridgelang.core.case import MAIN_SUITES  # noqa: E402 - light; the simulator is imported in the workers
+
+ARMS = (("stock", "full", False), ("fast", "full", False), ("fast", "kept", False))
+CAMERA_ARMS = (("fast", "full", True), ("fast", "kept", True))
+
+
+def _name(sim: str, reset: str, cameras: bool) -> str:
+    return f"{sim}+{reset}" + ("+camera" if cameras else "")
+
+
+def _ints(text: str) -> list[int]:
+    out = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        out += list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
+    return out
+
+
+def _play_task(cases: list[tuple], arms, out: Path) -> list[dict]:
+    """One task's cases on every arm, arm after arm, each with its own session (and env)."""
+    from bridgelang.core.case import Case
+    from bridgelang.runner.config import RunConfig
+    from bridgelang.runner.session import BenchSession
+
+    rows = []
+    for sim, reset, cameras in arms:
+        name = _name(sim, reset, cameras)
+        session = BenchSession(RunConfig(policy="scripted", planner="none", sim=sim, reset=reset), name, out / name,
+                               cameras=cameras)
+        try:
+            for suite, task_id, init in cases:
+                start = time.perf_counter()
+                record = session.play(Case(suite, task_id, init, 7, "none"))
+                rows.append({"arm": name, "suite": suite, "task_id": task_id, "init_state": init,
+                             "seconds": time.perf_counter() - start, "steps": record.steps, "success": record.succeeded,
+                             "status": record.status, "trajectory_hash": record.trajectory_hash})
+        finally:
+            session.close()
+    return rows
+
+
+def _worker(index: int, jobs, results, out: Path) -> None:
+    from bridgelang.envs import runtime
+
+    runtime.prepare()
+    runtime.pin_to_core(index)
+    while True:
+        try:
+            cases, arms = jobs.get_nowait()
+        except Exception:  # noqa: BLE001 - the queue is empty: this worker is done
+            return
+        results.put(_play_task(cases, arms, out))
+
+
+def plan(suites: list[str], inits: list[int], camera_cases: int, quick: bool) -> list[tuple[list, tuple]]:
+    """Jobs: (one task's cases, the arms to play them on)."""
+    from bridgelang.envs.suites import tasks
+
+    if quick:
+        chosen = [(s, t) for s in suites for t in (0, len(tasks(s)) - 1)][:4]
+        inits, camera_cases = [0, 1], min(camera_cases, 4)
+    else:
+        chosen = [(s, t.task_id) for s in suites for t in tasks(s)]
+    jobs = [([(s, t, i) for i in inits], ARMS) for s, t in chosen]
+    camera = [(s, t, i) for s, t in chosen for i in inits][:camera_cases]
+    by_task: dict[tuple, list] = {}
+    for case in camera:
+        by_task.setdefault(case[:2], []).append(case)
+    jobs += [(cases, CAMERA_ARMS) for cases in by_task.values()]
+    return jobs
+
+
+def summarise(rows: list[dict]) -> dict:
+    total = {}
+    for row in rows:
+        total[row["arm"]] = total.get(row["arm"], 0.0) + row["seconds"]
+    hashes = {(r["arm"], r["suite"], r["task_id"], r["init_state"]): r["trajectory_hash"] for r in rows}
+    pairs = [(k, hashes.get((k[0].replace("kept", "full"),) + k[1:])) for k in hashes if "kept" in k[0]]
+    identical = sum(1 for k, full in pairs if full is not None and full == hashes[k])
+    stock, kept = total.get(_name("stock", "full", False)), total.get(_name("fast", "kept", False))
+    cam_full, cam_kept = total.get(_name("fast", "full", True)), total.get(_name("fast", "kept", True))
+    return {"seconds": total, "identical": identical, "compared": len(pairs),
+            "episode_speedup": stock / kept if stock and kept else None,
+            "fast_full_speedup": stock / total[_name("fast", "full", False)] if stock else None,
+            "camera_speedup": cam_full / cam_kept if cam_full and cam_kept else None,
+            "differing": sorted(f"{k[1]}-t{k[2]:02d}-i{k[3]:02d} ({k[0]})" for k, full in pairs if full != hashes[k])}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--suites", default=",".join(MAIN_SUITES))
+    p.add_argument("--inits", default="0-4", help="init states (default 0-4)")
+    p.add_argument("--camera-cases", type=int, default=8, help="camera-on cases (default 8)")
+    p.add_argument("--quick", action="store_true", help="8 cases and 4 camera-on cases: a few minutes")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--out", default="reports/episode_speed")
+    a = p.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = plan([s.strip() for s in a.suites.split(",") if s.strip()], _ints(a.inits), a.camera_cases, a.quick)
+    ctx = mp.get_context("spawn")
+    queue, results = ctx.Queue(), ctx.Queue()
+    for job in jobs:
+        queue.put(job)
+    start = time.perf_counter()
+    workers = [ctx.Process(target=_worker, args=(i, queue, results, out)) for i in range(max(1, a.workers))]
+    for w in workers:
+        w.start()
+    rows = []
+    for _ in jobs:
+        rows += results.get()
+    for w in workers:
+        w.join()
+    s = summarise(rows)
+    s["wall_s"] = time.perf_counter() - start
+    (out / "episode_speed.json").write_text(json.dumps({"summary": s, "cases": rows}, indent=1) + "\n")
+    for arm, seconds in sorted(s["seconds"].items()):
+        n = sum(r["arm"] == arm for r in rows)
+        print(f"{arm:>18}: {n} episodes, {seconds:.1f} s ({seconds / n:.2f} s an episode)")
+    if s["differing"]:
+        print("kept reset differs from the full reset on: " + ", ".join(s["differing"]))
+    fmt = lambda x: "n/a" if x is None else f"{x:.2f}"  # noqa: E731
+    print(f"episode_speedup={fmt(s['episode_speedup'])} camera_speedup={fmt(s['camera_speedup'])} "
+          f"identical={s['identical']}/{s['compared']}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
