@@ -20,7 +20,7 @@ The per-case times and hashes go to ``OUT/episode_speed.json``; the last line is
 ``episode_speedup=<x> camera_speedup=<y> identical=<k>/<n>``: the stock step + full reset's
 total time over the fast step + kept reset's, the camera-on full reset's over the camera-on
 kept reset's, and the equal hashes. ``--quick``: 8 cases (two tasks of each main suite, init
-states 0 and 1) and 4 camera-on cases, a few minutes.
+states 0 and 1) and 2 camera-on cases, a few minutes on an idle machine.
 """
 
 from __future__ import annotations
@@ -95,7 +95,7 @@ def plan(suites: list[str], inits: list[int], camera_cases: int, quick: bool) ->
 
     if quick:
         chosen = [(s, t) for s in suites for t in (0, len(tasks(s)) - 1)][:4]
-        inits, camera_cases = [0, 1], min(camera_cases, 4)
+        inits, camera_cases = [0, 1], min(camera_cases, 2)
     else:
         chosen = [(s, t.task_id) for s in suites for t in tasks(s)]
     jobs = [([(s, t, i) for i in inits], ARMS) for s, t in chosen]
@@ -144,8 +144,9 @@ def main(argv=None) -> int:
     for w in workers:
         w.start()
     rows = []
-    for _ in jobs:
+    for done in range(len(jobs)):
         rows += results.get()
+        print(f"  {done + 1}/{len(jobs)} tasks played, {time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
     for w in workers:
         w.join()
     s = summarise(rows)
