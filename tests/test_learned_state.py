@@ -290,3 +290,22 @@ def test_the_token_reader_checkpoint_reads_token_states_and_was_trained_like_the
     net, loaded = load_checkpoint(NAMED["token-reader"])
     assert loaded["model"]["text_reader"] == "tokens"
     assert sum(p.numel() for p in net.parameters()) == meta["parameters"]
+
+
+def test_the_subgoal_segments_checkpoint_was_trained_on_the_experts_clause_segments():
+    """Provenance, read from the files: the subgoal-following variant was trained, from no initial
+    weights, with each frame told its clause in progress (``subgoal-segments``), on libero_10
+    demonstrations the expert played from the scene planner's plan (``follow: plan``), freshly
+    sampled scenes none of which is an evaluation init state; the same network family as the shipped one."""
+    from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED, load_checkpoint
+
+    meta = json.loads((NAMED["subgoal-segments"] / "checkpoint.json").read_text())
+    shipped = json.loads((DEFAULT / "checkpoint.json").read_text())
+    assert meta["train"]["instructions"] == "subgoal-segments" and meta.get("init") is None
+    assert meta["collection"]["config"]["follow"] == "plan" and meta["collection"]["suites"] == ["libero_10"]
+    assert {k: v for k, v in meta["collection"]["config"].items() if k != "follow"} == shipped["collection"]["config"]
+    assert meta["collection"]["totals"]["equal_to_eval_state"] == 0 and meta["collection"]["totals"]["kept"] > 100
+    assert meta["model"]["text_reader"] == "pooled" and {k: meta["model"][k] for k in shipped["model"]} == shipped["model"]
+    assert meta["data"]["tasks"] > 2 * 10  # clauses and task sentences: more texts than libero_10's ten sentences
+    net, _ = load_checkpoint(NAMED["subgoal-segments"])
+    assert sum(p.numel() for p in net.parameters()) == meta["parameters"]
