@@ -113,3 +113,21 @@ def test_the_kept_reset_plays_the_episodes_of_the_full_reset(suite, task_id):
             hashes[path] = [play(env, suite, task_id, i) for i in (0, 1, 2, 0)]
     assert hashes["kept"] == hashes["full"], f"{suite} t{task_id:02d}: the kept reset played other episodes"
     assert len(set(hashes["kept"][:3])) == 3  # three init states: three episodes the hash tells apart
+
+
+def test_libero_s_model_assembly_draws_no_global_random_numbers():
+    """Why the kept reset can skip ``_load_model``: assembling the model draws nothing from the
+    global generators, so the seeded placement ``_reset_internal`` draws after it is the same."""
+    import random
+
+    import numpy as np
+
+    with fresh_env("libero_10", 9) as env:  # a task with a property sampler (the microwave door)
+        inner = env._env.env
+        np.random.seed(5)
+        random.seed(5)
+        before = (np.random.get_state(), random.getstate())
+        inner._load_model()
+        after = (np.random.get_state(), random.getstate())
+    assert before[0][0] == after[0][0] and np.array_equal(before[0][1], after[0][1]) and before[0][2:] == after[0][2:]
+    assert before[1] == after[1]

@@ -14,9 +14,10 @@ rebuild renews that an episode changes (the gripper model's running action, whic
 grippers integrate step by step), resets the simulator's data as a fresh
 one is made (``mj_resetData``, then ``mj_forward`` as ``_initialize_sim`` does), and runs the
 same ``_reset_internal`` and observation steps robosuite's reset runs after a rebuild. The
-global random draws are the same, since ``_load_model`` draws none (checked by a test), so the
-seeded placement is the same. Whether the episode is then identical to one after LIBERO's full
-reset is measured, not assumed: the determinism tests compare the two on every task.
+global random draws are the same, since ``_load_model`` draws none (a test checks the generators
+after it), so the seeded placement is the same. Whether the episode is then identical to one
+after LIBERO's full reset is measured, not assumed: the determinism tests compare the two on
+every task.
 """
 
 from __future__ import annotations

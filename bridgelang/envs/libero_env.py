@@ -17,7 +17,9 @@ rendering until the next reset: a planner needs only the first frame.
 ``sim`` picks how a step is simulated (``envs.protocol.SIM_PATHS``): robosuite's own
 ``env.step`` (``stock``), or ``envs.fast_step``'s loop over the same physics (``fast``, the
 default; ``exact``, bit-identical to stock). The fast loop is bound again after every reset,
-since a hard reset rebuilds the model.
+since a hard reset rebuilds the model. ``reset`` picks how a reset starts the episode
+(``envs.kept_reset.RESETS``): LIBERO's hard reset (``full``), or the task's compiled model kept
+and restored (``kept``), which plays the same trajectories.
 """
 
 from __future__ import annotations
