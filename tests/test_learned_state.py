@@ -309,3 +309,16 @@ def test_the_subgoal_segments_checkpoint_was_trained_on_the_experts_clause_segme
     assert meta["data"]["tasks"] > 2 * 10  # clauses and task sentences: more texts than libero_10's ten sentences
     net, _ = load_checkpoint(NAMED["subgoal-segments"])
     assert sum(p.numel() for p in net.parameters()) == meta["parameters"]
+
+
+def test_the_subgoal_finetuned_checkpoint_is_the_shipped_one_fine_tuned_on_the_clause_segments():
+    """Provenance: the shipped checkpoint's weights and input statistics, fine-tuned on the same
+    clause-segment demonstrations as ``subgoal-segments`` (libero_10, the expert playing the plan)."""
+    from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED
+
+    meta = json.loads((NAMED["subgoal-finetuned"] / "checkpoint.json").read_text())
+    shipped = json.loads((DEFAULT / "checkpoint.json").read_text())
+    scratch = json.loads((NAMED["subgoal-segments"] / "checkpoint.json").read_text())
+    assert meta["init"]["weights_sha256"] == shipped["weights_sha256"] and meta["stats"] == shipped["stats"]
+    assert meta["train"]["instructions"] == "subgoal-segments" and meta["data"]["hash"] == scratch["data"]["hash"]
+    assert meta["collection"] == scratch["collection"] and meta["collection"]["config"]["follow"] == "plan"

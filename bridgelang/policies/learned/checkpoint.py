@@ -16,7 +16,8 @@ DEFAULT = Path(__file__).resolve().parent / "checkpoint"
 NAMED = {"shipped": DEFAULT, "recovery": DEFAULT.parent / "checkpoint-recovery",
          # the positive controls of the language instrument (docs/learned-state.md)
          "token-reader": DEFAULT.parent / "checkpoint-token-reader", "plan-trained": DEFAULT.parent / "checkpoint-plan-trained",
-         "subgoal-segments": DEFAULT.parent / "checkpoint-subgoal-segments"}
+         "subgoal-segments": DEFAULT.parent / "checkpoint-subgoal-segments",
+         "subgoal-finetuned": DEFAULT.parent / "checkpoint-subgoal-finetuned"}
 WEIGHTS, META = "model.pt", "checkpoint.json"
 
 
