@@ -35,6 +35,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.sim_speed import int_ranges  # noqa: E402
 from bridgelang.core.case import MAIN_SUITES  # noqa: E402 - light; the simulator is imported in the workers
 
 ARMS = (("stock", "full", False), ("fast", "full", False), ("fast", "kept", False))
@@ -43,14 +44,6 @@ CAMERA_ARMS = (("fast", "full", True), ("fast", "kept", True))
 
 def _name(sim: str, reset: str, cameras: bool) -> str:
     return f"{sim}+{reset}" + ("+camera" if cameras else "")
-
-
-def _ints(text: str) -> list[int]:
-    out = []
-    for part in text.split(","):
-        lo, _, hi = part.partition("-")
-        out += list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
-    return out
 
 
 def _play_task(cases: list[tuple], arms, out: Path) -> list[dict]:
@@ -134,7 +127,7 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = plan([s.strip() for s in a.suites.split(",") if s.strip()], _ints(a.inits), a.camera_cases, a.quick)
+    jobs = plan([s.strip() for s in a.suites.split(",") if s.strip()], int_ranges(a.inits), a.camera_cases, a.quick)
     ctx = mp.get_context("spawn")
     queue, results = ctx.Queue(), ctx.Queue()
     for job in jobs:

@@ -42,7 +42,8 @@ from bridgelang.core.case import MAIN_SUITES  # noqa: E402 - light; the simulato
 NOISE = "noise"  # the reference path with its initial state perturbed
 
 
-def _ints(text: str) -> list[int]:
+def int_ranges(text: str) -> list[int]:
+    """``0-4,7`` -> [0, 1, 2, 3, 4, 7]."""
     out = []
     for part in text.split(","):
         lo, _, hi = part.partition("-")
@@ -317,8 +318,8 @@ def main() -> None:
     from bridgelang.envs.protocol import check_sim
 
     a.suites = [s.strip() for s in a.suites.split(",") if s.strip()]
-    a.tasks = None if a.tasks is None else _ints(a.tasks)
-    a.inits, a.drift_inits = _ints(a.inits), set(_ints(a.drift_inits))
+    a.tasks = None if a.tasks is None else int_ranges(a.tasks)
+    a.inits, a.drift_inits = int_ranges(a.inits), set(int_ranges(a.drift_inits))
     a.paths = [check_sim(p.strip()) for p in a.paths.split(",") if p.strip()]
     a.drift_paths = [check_sim(p.strip()) for p in a.drift_paths.split(",") if p.strip() and p.strip() not in a.paths]
     out = Path(a.out)
