@@ -64,11 +64,11 @@ def policy_entry(head: dict, records: list[EpisodeRecord]) -> dict:
         arm = Arm.parse(name)
         played = [r for r in arms if r.mode == name]
         entry.setdefault("append", {})[arm.mode] = _rate(arms, arm.mode)
+        rate, vs_none = _rate(arms, name), _vs(arms, name, REFERENCE)
         entry[arm_key(arm)] = {
             "arm": name, "detector_kind": played[0].sequenced.detector_kind if played[0].sequenced else None,
-            "pairs": _vs(arms, name, REFERENCE)["pairs"], "rate": _rate(arms, name)["rate"],
-            "wilson95": _rate(arms, name)["wilson95"],
-            "vs_none": _vs(arms, name, REFERENCE), "vs_append": _vs(arms, name, arm.mode),
+            "pairs": vs_none["pairs"], "rate": rate["rate"], "wilson95": rate["wilson95"],
+            "vs_none": vs_none, "vs_append": _vs(arms, name, arm.mode),
             "planner_calls_per_episode": round(sum(r.planner_calls for r in played) / len(played), 4),
             "episodes_replanned": sum(bool(r.sequenced and r.sequenced.replans) for r in played)}
     replay = [r for r in records if r.mode == REFERENCE and r.seed != seed]
