@@ -8,7 +8,7 @@ from bridgelang.analysis import language as lang
 from bridgelang.analysis.language_report import write_language_report
 from bridgelang.core.store import append_record
 from bridgelang.runner.config import RunConfig
-from tests.factories import record
+from tests.factories import CONFIG, record
 
 
 def _run(root, run_id, rows):
@@ -120,6 +120,31 @@ def test_one_label_is_one_cpu_class(tmp_path):
     with pytest.raises(lang.LanguageError, match="one CPU class .*x86-64-avx2-intel, x86-64-avx512-amd"):
         lang.record_runs(runs, "x", positive_control=False, out_dir=tmp_path / "runs")
     lang.record_runs([runs[0], runs[2]], "x", positive_control=False, out_dir=tmp_path / "runs")
+
+
+def test_recorded_baselines_of_one_run_make_a_language_run_labelled_with_their_classes_kinds(tmp_path):
+    from bridgelang.analysis.baselines import BaselineKey, make_baseline, write_baseline
+    from bridgelang.core.store import read_run
+
+    arms, replay, _ = _runs(tmp_path)
+    written = json.loads((arms / "run.json").read_text())
+    config = {**CONFIG, "policy": "learned-state", "modes": ["none", "cleaned", "other_plan"]}
+    (arms / "run.json").write_text(json.dumps({**written, "config": config}))
+    meta, records = read_run(arms)
+    paths = []
+    for suite, modes in (("libero_goal", ("none", "cleaned")), ("libero_goal", ("other_plan",))):
+        key = BaselineKey("learned-state", "scene", modes, suite, meta.config_hash)
+        doc = make_baseline(key, records, meta)
+        paths.append(tmp_path / "recorded" / f"{'+'.join(modes)}.json")
+        write_baseline(paths[-1], doc)
+    from_baselines = lang.record_runs(paths, "b", positive_control=False, out_dir=tmp_path / "b")
+    from_run = lang.record_runs([arms], "b", positive_control=False, out_dir=tmp_path / "r")
+    got, want = json.loads(from_baselines.read_text()), json.loads(from_run.read_text())
+    assert got["episodes"] == want["episodes"] and len(got["episodes"]) == 30
+    assert (got["policy_kind"], got["planner_kind"]) == ("learned (privileged state, not vision)", "oracle-perception")
+    assert [s["baseline"] for s in got["sources"]] == ["none+cleaned.json", "other_plan.json"]  # one source a file
+    extended = lang.record_runs([from_baselines, replay], "b", positive_control=False, out_dir=tmp_path / "e")
+    assert len(json.loads(extended.read_text())["episodes"]) == 40
 
 
 def test_a_runs_report_shows_its_contrasts_and_its_probe(tmp_path):

@@ -8,7 +8,9 @@ count and versions. Both the language table (``analysis.language``) and the deli
 committed summaries from them.
 
 A compact run can be extended: a source may be a compact run written before, so a configuration's
-runs can be played over several sessions. A case recorded twice must agree (outcome and
+runs can be played over several sessions. A source may also be a recorded baseline
+(``baselines/recorded/*.json``, one suite's episodes of one run): the policy's and planner's kinds,
+which a baseline does not keep, are read from their registered classes. A case recorded twice must agree (outcome and
 trajectory hash), and all sources must share one config hash and one CPU class: a trajectory
 replays only on its own class, so runs of two classes are refused rather than paired.
 """
@@ -20,7 +22,7 @@ import json
 import time
 from pathlib import Path
 
-from bridgelang.analysis.baselines import write_baseline
+from bridgelang.analysis.baselines import baseline_records, write_baseline
 from bridgelang.core.cpu import UNKNOWN
 from bridgelang.core.record import EpisodeRecord
 from bridgelang.core.store import read_run
@@ -39,6 +41,13 @@ def record_compact(sources: list[Path], *, kind: str, label: str, fields: tuple[
     configuration; ``head`` adds the kind's own fields to the file's head."""
     seen_sources, episodes, kinds = [], {}, set()
     for source in map(Path, sources):
+        if source.is_file() and _kind_of(source) == "recorded":
+            seen, records = _recorded(source)
+            seen_sources.append(seen)
+            for r in records:
+                kinds.add(tuple(getattr(r, k) for k in LABELS))
+                _keep(episodes, {**{k: _plain(getattr(r, k)) for k in fields}, "success": r.succeeded}, source)
+            continue
         if source.is_file():
             doc = _compact(source, kind)
             seen_sources.extend(doc["sources"])
@@ -88,6 +97,38 @@ def _plain(value):
     return dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value
 
 
+def _kind_of(path: Path) -> str | None:
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None  # _compact names the file and the error
+    return doc.get("kind") if isinstance(doc, dict) else None
+
+
+def _recorded(path: Path) -> tuple[dict, list[EpisodeRecord]]:
+    """A recorded baseline as one source and its episodes, labelled with the kinds of its policy
+    and planner (a baseline keeps their names; the kinds are their registered classes' own)."""
+    doc = json.loads(path.read_text())
+    config, source = doc["config"], doc.get("source") or {}
+    labels = {"policy": config["policy"], "policy_kind": _registered_kind("policy", config["policy"]),
+              "planner": config["planner"], "planner_kind": _registered_kind("planner", config["planner"])}
+    records = [dataclasses.replace(r, **labels) for r in baseline_records(doc)]
+    seen = {"run_id": source.get("run_id"), "commit": source.get("commit"), "config_hash": config["config_hash"],
+            "episodes": len(records), "versions": source.get("versions") or {}, "baseline": path.name}
+    return seen, records
+
+
+def _registered_kind(role: str, name: str) -> str:
+    from bridgelang.planners import PLANNERS  # the registries: only when a baseline is read
+    from bridgelang.policies import POLICIES
+
+    registry = POLICIES if role == "policy" else PLANNERS
+    info = getattr(registry.factory(name), "info", None)
+    if info is None or not isinstance(getattr(info, "kind", None), str):
+        raise CompactRunError(f"the {role} {name!r} has no kind of its own class; record its bench runs instead of a baseline")
+    return info.kind
+
+
 def _compact(path: Path, kind: str) -> dict:
     try:
         doc = json.loads(path.read_text())
@@ -112,7 +153,7 @@ def _keep(episodes: dict, episode: dict, source: Path) -> None:
 def _unique(sources: list[dict]) -> list[dict]:
     seen, out = set(), []
     for s in sources:
-        key = (s["run_id"], s["commit"], s["episodes"])
+        key = (s["run_id"], s["commit"], s["episodes"], s.get("baseline"))
         if key not in seen:
             seen.add(key)
             out.append(s)

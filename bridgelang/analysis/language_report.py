@@ -26,6 +26,7 @@ from bridgelang.analysis.report_page import (
 )
 from bridgelang.analysis.report_provenance import report_commit
 from bridgelang.analysis.stats import Rate
+from bridgelang.core.cpu import UNKNOWN
 
 ARM_HEADERS = ["policy", "arm", "scope", "pairs", "none", "arm rate", "fixes", "breaks", "McNemar p (exact, two-sided)"]
 
@@ -87,14 +88,16 @@ def _holds(holds: bool | None) -> str:
     return "not measured" if holds is None else ("holds" if holds else "does not hold")
 
 
-SOURCE_HEADERS = ["policy", "run", "played at commit", "config hash", "episodes"]
+SOURCE_HEADERS = ["policy", "run", "played at commit", "config hash", "CPU class", "episodes"]
 
 
 def sources_section(runs: dict) -> Section:
     """The language runs each row was recorded from, as a table; the same as JSON behind a collapsed element."""
-    sources = {label: [{k: s.get(k) for k in ("run_id", "commit", "config_hash", "episodes")} for s in head["sources"]]
+    sources = {label: [{**{k: s.get(k) for k in ("run_id", "commit", "config_hash", "episodes")},
+                        "cpu_class": (s.get("versions") or {}).get("cpu_class", UNKNOWN),
+                        **({"baseline": s["baseline"]} if s.get("baseline") else {})} for s in head["sources"]]
                for label, (head, _) in runs.items()}
-    rows = [[label, s["run_id"], s["commit"], s["config_hash"], s["episodes"]]
+    rows = [[label, s["run_id"], s["commit"], s["config_hash"], s["cpu_class"], s["episodes"]]
             for label, found in sorted(sources.items()) for s in found]
     block = json.dumps(sources, indent=2)
     html = html_table(SOURCE_HEADERS, rows) + (f"<details><summary>The same as JSON</summary><pre>{esc(block)}</pre>"

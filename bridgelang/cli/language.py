@@ -11,7 +11,8 @@ def add_parsers(sub) -> None:
     p = add(sub, "language", "the language table: record a policy's runs, write the summary, write the report", None)
     lsub = p.add_subparsers(dest="language_command", required=True, metavar="ACTION")
     q = add(lsub, "record", "keep a policy's runs (arms, null replay, probe) as one compact language run", run_record)
-    q.add_argument("runs", nargs="+", help="reports/<run-id> of one configuration, or a language run (.json) recorded before, to extend it")
+    q.add_argument("runs", nargs="+", help="reports/<run-id> of one configuration, a language run (.json) recorded before "
+                   "(to extend it), or recorded baselines (baselines/recorded/*.json) of one run")
     q.add_argument("--label", required=True, help="the policy's label in the table, e.g. learned-state-token-reader")
     q.add_argument("--positive-control", action="store_true", help="the policy was built to read the plan")
     q.add_argument("--out", default="baselines/language/runs", help="where language runs are kept")
