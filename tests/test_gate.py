@@ -256,3 +256,25 @@ def test_the_recovery_checkpoints_four_suite_table_counts_the_recorded_baselines
     tabled = {(t["suite"], t["task_id"]): (t["successes"], t["trials"]) for t in table["tasks"]}
     assert tabled == counted
     assert {trials for _, trials in counted.values()} == {50}
+
+
+def test_a_baseline_of_other_policy_options_is_not_superseded_by_a_new_one(tmp_path):
+    """Two checkpoints of one policy share a baseline's readable name: neither supersedes the other,
+    so --replace never deletes the other's baseline; a planner or simulator change still does."""
+    import shutil
+
+    baselines = tmp_path / "baselines"
+    bl.update_from_run(FIXTURE_RUNS / "goal-default", baselines)
+    (default,) = (baselines / "recorded").glob("*.json")
+    lines = bl.update_from_run(FIXTURE_RUNS / "goal-planted", baselines, replace=True)  # disabled_skills differs
+    assert default.exists() and not any("superseded" in line for line in lines), lines
+    assert len(list((baselines / "recorded").glob("*.json"))) == 2
+
+    moved = tmp_path / "moved"  # the default's baseline under another hash, same options: a predecessor
+    shutil.copytree(baselines, moved)
+    planted = next(p for p in (moved / "recorded").glob("*.json") if p.name != default.name)
+    planted.unlink()
+    renamed = default.name.rsplit("__", 1)[0] + "__000000000000.json"
+    (moved / "recorded" / default.name).rename(moved / "recorded" / renamed)
+    lines = bl.update_from_run(FIXTURE_RUNS / "goal-default", moved, replace=True)
+    assert any(f"removed superseded baseline {moved / 'recorded' / renamed}" in line for line in lines), lines

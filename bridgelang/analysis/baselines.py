@@ -135,11 +135,31 @@ def find_baseline(root: Path, key: BaselineKey, against: str | None = None) -> P
     return min(wider)[2] if wider else None
 
 
-def predecessors(root: Path, key: BaselineKey) -> list[Path]:
+def predecessors(root: Path, key: BaselineKey, policy_options: dict | None = None) -> list[Path]:
     """Baselines of the same readable name under another config hash (or none): what a new
-    protocol, simulator version or option set supersedes."""
-    return sorted(p for p in (Path(root) / "recorded").glob(f"{key.name}*.json")
-                  if p.name != key.filename() and (_parse_name(p) or (None,) * 4)[:4] == (key.policy, key.planner, key.modes, key.suite))
+    protocol, simulator version or planner option set supersedes. Given the new run's
+    ``policy_options``, a baseline whose policy options differ is left out: another checkpoint of
+    the same policy is a configuration beside this one, not one it supersedes."""
+    same_name = sorted(p for p in (Path(root) / "recorded").glob(f"{key.name}*.json")
+                       if p.name != key.filename()
+                       and (_parse_name(p) or (None,) * 4)[:4] == (key.policy, key.planner, key.modes, key.suite))
+    if policy_options is None:
+        return same_name
+    wanted = _filled_policy_options(key.policy, policy_options)
+    return [p for p in same_name
+            if _filled_policy_options(key.policy, read_baseline(p)["config"].get("policy_options") or {}) == wanted]
+
+
+def _filled_policy_options(policy: str, given: dict) -> dict:
+    """Options as a run config stores them (every default filled in): older baselines kept only
+    the options given."""
+    from bridgelang import options as opts
+    from bridgelang.policies import POLICIES
+
+    try:
+        return opts.filled(POLICIES.options(policy, given))
+    except (ValueError, TypeError):  # an option this code no longer has: compared as written
+        return dict(given)
 
 
 def make_baseline(key: BaselineKey, records: list[EpisodeRecord], run_meta: RunMeta) -> dict:
@@ -242,9 +262,10 @@ def update_from_run(run_dir: Path, root: Path = DEFAULT_DIR, replace: bool = Fal
     file of the same name and hash, else its predecessor under another hash, which ``replace``
     deletes."""
     meta, records = read_run(run_dir)
+    _, config = meta.require_config()
     lines = []
     for key in keys_of_run(records, meta):
-        path, older = baseline_path(root, key), predecessors(root, key)
+        path, older = baseline_path(root, key), predecessors(root, key, config.policy_options)
         lines.append(regenerate(path, key, records, meta, older[-1] if older else None))
         for p in older:
             if replace:

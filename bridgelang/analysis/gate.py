@@ -320,7 +320,7 @@ def gate_run(run_dir: Path, baselines_dir: Path = bl.DEFAULT_DIR, settings: Gate
     for key in bl.keys_of_run(run, meta):
         own = bl.baseline_path(baselines_dir, key)
         if force_regen:
-            older = bl.predecessors(baselines_dir, key)
+            older = bl.predecessors(baselines_dir, key, meta.require_config()[1].policy_options)
             result.regenerated.append(bl.regenerate(own, key, run, meta, older[-1] if older else None))
             continue
         path = bl.find_baseline(baselines_dir, key, against)

@@ -29,7 +29,7 @@ def add_parsers(sub) -> None:
     q.add_argument("run", help="reports/<run-id>")
     q.add_argument("--baselines", default="baselines", help="baselines directory (default: baselines)")
     q.add_argument("--replace", action="store_true",
-                   help="delete the baselines this one supersedes (same name, another config hash)")
+                   help="delete the baselines this one supersedes (same name and policy options, another config hash)")
     p = add(sub, "report", "write a run's markdown and self-contained HTML report with plots", run_report)
     p.add_argument("runs", nargs="+", help="reports/<run-id> (several: their records are reported together)")
     p.add_argument("--out", help="output directory (default: the first run's directory)")
