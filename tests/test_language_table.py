@@ -167,5 +167,6 @@ def test_the_committed_summary_is_what_its_command_makes_from_the_committed_runs
     committed = json.loads((root / lang.SUMMARY).read_text())
     assert committed == json.loads(json.dumps(lang.summary(runs)))
     for label, (head, records) in runs.items():
-        assert committed["policies"][label]["arms"], label
+        entry = committed["policies"][label]
+        assert entry["arms"] or entry.get("following"), label  # arms, or a label of its probe alone
         assert head["config_hash"] in committed["config_hashes"] and len(records) >= 400, label
