@@ -20,9 +20,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from bridgelang import options as opts
 from bridgelang.core.record import EpisodeRecord
 from bridgelang.core.run import RunMeta, RunMetaError
 from bridgelang.core.store import read_run
+from bridgelang.policies import POLICIES
 
 DEFAULT_DIR = Path("baselines")
 PUBLISHED_FILE = "published/plug-and-think-tables.json"
@@ -153,9 +155,6 @@ def predecessors(root: Path, key: BaselineKey, policy_options: dict | None = Non
 def _filled_policy_options(policy: str, given: dict) -> dict:
     """Options as a run config stores them (every default filled in): older baselines kept only
     the options given."""
-    from bridgelang import options as opts
-    from bridgelang.policies import POLICIES
-
     try:
         return opts.filled(POLICIES.options(policy, given))
     except (ValueError, TypeError):  # an option this code no longer has: compared as written

@@ -26,6 +26,8 @@ from bridgelang.analysis.baselines import baseline_records, write_baseline
 from bridgelang.core.cpu import UNKNOWN
 from bridgelang.core.record import EpisodeRecord
 from bridgelang.core.store import read_run
+from bridgelang.planners import PLANNERS
+from bridgelang.policies import POLICIES
 
 KEY = ("suite", "task_id", "init_state", "seed", "mode")
 LABELS = ("policy", "policy_kind", "planner", "planner_kind")
@@ -119,9 +121,6 @@ def _recorded(path: Path) -> tuple[dict, list[EpisodeRecord]]:
 
 
 def _registered_kind(role: str, name: str) -> str:
-    from bridgelang.planners import PLANNERS  # the registries: only when a baseline is read
-    from bridgelang.policies import POLICIES
-
     registry = POLICIES if role == "policy" else PLANNERS
     info = getattr(registry.factory(name), "info", None)
     if info is None or not isinstance(getattr(info, "kind", None), str):
