@@ -52,6 +52,7 @@ from bridgelang.core.store import (
 )
 from bridgelang.envs import runtime
 from bridgelang.envs.kept_reset import DEFAULT_RESET, RESETS
+from bridgelang.envs.shading import DEFAULT_SHADING, SHADINGS
 from bridgelang.envs.protocol import DEFAULT_SIM, SIM_PATHS
 from bridgelang.envs.suites import n_init_states, tasks
 from bridgelang.policies import POLICIES
@@ -103,6 +104,9 @@ def pytest_addoption(parser):
     g.addoption("--reset", default=DEFAULT_RESET,
                 help=f"reset path: {', '.join(RESETS)} (default {DEFAULT_RESET}: LIBERO's hard reset, the model rebuilt "
                      "every episode; kept: the task's compiled model kept, the same episodes, docs/simulator-paths.md)")
+    g.addoption("--shading", default=DEFAULT_SHADING,
+                help=f"camera frames: {', '.join(SHADINGS)} (default {DEFAULT_SHADING}: the frames LIBERO renders; "
+                     "flat: no reflections or shadows, cheaper, other pixels, labelled in the config hash)")
     g.addoption("--run-id", default=None, help="run id (default: timestamp + random)")
     g.addoption("--resume", default=None, metavar="RUN_ID",
                 help="continue run RUN_ID: skip the cases it has recorded; refused if the configuration changed")
@@ -138,7 +142,7 @@ def _bench_config(config) -> BenchConfig:
             config._bridgelang_bench = BenchConfig.from_options(
                 suites=o("--suites"), modes=o("--modes"), episodes=o("--episodes"),
                 init_states=o("--init-states"), seeds=o("--seeds"), policy=o("--policy"),
-                planner=o("--planner"), protocol=o("--protocol"), sim=o("--sim"), reset=o("--reset"),
+                planner=o("--planner"), protocol=o("--protocol"), sim=o("--sim"), reset=o("--reset"), shading=o("--shading"),
                 planner_options=key_values(o("--planner-option")),
                 policy_options=key_values(o("--policy-option"), "--policy-option"),
                 delivery=o("--delivery"), detector=o("--detector"),

@@ -11,7 +11,10 @@ kept reset's saving is what a bench run sees: a task's first episode builds the 
 arm, the next ones reset it. A case's time is the whole ``BenchSession.play``: the reset, the
 settle and every step. Camera-on episodes (the protocol's two 256-px views rendered every step,
 as a VLA policy is served them) are played on ``--camera-cases`` cases with the full and the kept
-reset. Workers are processes pinned to a core each, one thread.
+reset, and with the kept reset and ``flat`` shading (``envs.shading``: no reflections or shadows,
+labelled, not the protocol's frames; its speed-up over the camera-on kept reset is printed, and
+its trajectories must equal the protocol's, since the scripted policy reads no image).
+Workers are processes pinned to a core each, one thread.
 
 Trajectory hashes of the kept reset are compared with the full reset's on the same step path:
 ``identical`` counts the cases whose hashes are equal (camera-off and camera-on cases both).
@@ -38,12 +41,12 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.sim_speed import int_ranges  # noqa: E402
 from bridgelang.core.case import MAIN_SUITES  # noqa: E402 - light; the simulator is imported in the workers
 
-ARMS = (("stock", "full", False), ("fast", "full", False), ("fast", "kept", False))
-CAMERA_ARMS = (("fast", "full", True), ("fast", "kept", True))
+ARMS = (("stock", "full", False, "protocol"), ("fast", "full", False, "protocol"), ("fast", "kept", False, "protocol"))
+CAMERA_ARMS = (("fast", "full", True, "protocol"), ("fast", "kept", True, "protocol"), ("fast", "kept", True, "flat"))
 
 
-def _name(sim: str, reset: str, cameras: bool) -> str:
-    return f"{sim}+{reset}" + ("+camera" if cameras else "")
+def _name(sim: str, reset: str, cameras: bool, shading: str = "protocol") -> str:
+    return f"{sim}+{reset}" + ("+camera" if cameras else "") + ("" if shading == "protocol" else f"+{shading}")
 
 
 def _play_task(cases: list[tuple], arms, out: Path) -> list[dict]:
@@ -53,10 +56,10 @@ def _play_task(cases: list[tuple], arms, out: Path) -> list[dict]:
     from bridgelang.runner.session import BenchSession
 
     rows = []
-    for sim, reset, cameras in arms:
-        name = _name(sim, reset, cameras)
-        session = BenchSession(RunConfig(policy="scripted", planner="none", sim=sim, reset=reset), name, out / name,
-                               cameras=cameras)
+    for sim, reset, cameras, shading in arms:
+        name = _name(sim, reset, cameras, shading)
+        config = RunConfig(policy="scripted", planner="none", sim=sim, reset=reset, shading=shading)
+        session = BenchSession(config, name, out / name, cameras=cameras)
         try:
             for suite, task_id, init in cases:
                 start = time.perf_counter()
@@ -105,14 +108,19 @@ def summarise(rows: list[dict]) -> dict:
     for row in rows:
         total[row["arm"]] = total.get(row["arm"], 0.0) + row["seconds"]
     hashes = {(r["arm"], r["suite"], r["task_id"], r["init_state"]): r["trajectory_hash"] for r in rows}
-    pairs = [(k, hashes.get((k[0].replace("kept", "full"),) + k[1:])) for k in hashes if "kept" in k[0]]
+    # the kept reset's cases against the full reset's, and flat shading's against the protocol's
+    # (the scripted policy reads no image, so its trajectory must not move)
+    pairs = [(k, hashes.get((k[0].replace("kept", "full").replace("+flat", ""),) + k[1:])) for k in hashes
+             if "kept" in k[0]]
     identical = sum(1 for k, full in pairs if full is not None and full == hashes[k])
     stock, kept = total.get(_name("stock", "full", False)), total.get(_name("fast", "kept", False))
     cam_full, cam_kept = total.get(_name("fast", "full", True)), total.get(_name("fast", "kept", True))
+    cam_flat = total.get(_name("fast", "kept", True, "flat"))
     return {"seconds": total, "identical": identical, "compared": len(pairs),
             "episode_speedup": stock / kept if stock and kept else None,
             "fast_full_speedup": stock / total[_name("fast", "full", False)] if stock else None,
             "camera_speedup": cam_full / cam_kept if cam_full and cam_kept else None,
+            "flat_speedup": cam_kept / cam_flat if cam_kept and cam_flat else None,
             "differing": sorted(f"{k[1]}-t{k[2]:02d}-i{k[3]:02d} ({k[0]})" for k, full in pairs if full != hashes[k])}
 
 
@@ -147,10 +155,11 @@ def main(argv=None) -> int:
     (out / "episode_speed.json").write_text(json.dumps({"summary": s, "cases": rows}, indent=1) + "\n")
     for arm, seconds in sorted(s["seconds"].items()):
         n = sum(r["arm"] == arm for r in rows)
-        print(f"{arm:>18}: {n} episodes, {seconds:.1f} s ({seconds / n:.2f} s an episode)")
+        print(f"{arm:>22}: {n} episodes, {seconds:.1f} s ({seconds / n:.2f} s an episode)")
     if s["differing"]:
         print("kept reset differs from the full reset on: " + ", ".join(s["differing"]))
     fmt = lambda x: "n/a" if x is None else f"{x:.2f}"  # noqa: E731
+    print(f"flat shading (labelled, not the protocol's frames): {fmt(s['flat_speedup'])}x the camera-on kept reset")
     print(f"episode_speedup={fmt(s['episode_speedup'])} camera_speedup={fmt(s['camera_speedup'])} "
           f"identical={s['identical']}/{s['compared']}")
     return 0

@@ -18,7 +18,8 @@ from bridgelang.runner.shards import parse_shard
 
 ROOT = Path(__file__).resolve().parents[1]
 GOOD = {"--suites": "libero_goal,libero_10", "--modes": "none,cleaned", "--policy": "scripted", "--planner": "scene",
-        "--policy-option": [], "--planner-option": [], "--protocol": "openvla", "--sim": "fast", "--reset": "full", "--episodes": 5,
+        "--policy-option": [], "--planner-option": [], "--protocol": "openvla", "--sim": "fast", "--reset": "full",
+        "--shading": "protocol", "--episodes": 5,
         "--init-states": "", "--seeds": "7", "--shard": None, "--video": "none",
         "--plan-cache": "reports/plan_cache.sqlite", "--reports-dir": "reports", "--baselines-dir": "baselines",
         "--run-id": None, "--resume": None, "--gate-against": None}
@@ -49,6 +50,7 @@ def test_the_defaults_and_good_values_have_no_problem():
     ({"suites": "libero_goal,libero_goal"}, "--suites libero_goal,libero_goal: 'libero_goal' is given twice"),
     ({"suites": ","}, "--suites ,: expected comma-separated suites, got none"),
     ({"modes": "none,cleand"}, "--modes none,cleand: unknown fusion mode 'cleand'; did you mean 'cleaned'? available: "),
+    ({"shading": "shiny"}, "--shading shiny: unknown shading 'shiny'; expected one of protocol, flat"),
     ({"policy": "scriptd"}, "--policy scriptd: unknown policy 'scriptd'; did you mean 'scripted'? available: idle, "),
     ({"planner": "sceen"}, "--planner sceen: unknown planner 'sceen'; did you mean 'scene'? available: hf, none, "),
     ({"planner": "hf"}, "--planner hf: planner 'hf' needs option model_path (--planner-option model_path=...)"),

@@ -134,6 +134,7 @@ class EpisodeRecord:
     protocol: str = ""
     sim: str = "stock"  # the simulator path (envs.protocol.SIM_PATHS); records older than the others are stock
     reset: str = "full"  # the reset path (envs.kept_reset.RESETS); records older than the kept reset are full
+    shading: str = "protocol"  # how camera frames were shaded (envs.shading.SHADINGS); older records: protocol
     max_steps: int = 0
     # the outcome
     success: bool = False  # the environment's own check_success

@@ -19,7 +19,8 @@ rendering until the next reset: a planner needs only the first frame.
 default; ``exact``, bit-identical to stock). The fast loop is bound again after every reset,
 since a hard reset rebuilds the model. ``reset`` picks how a reset starts the episode
 (``envs.kept_reset.RESETS``): LIBERO's hard reset (``full``), or the task's compiled model kept
-and restored (``kept``), which plays the same trajectories.
+and restored (``kept``), which plays the same trajectories. ``shading`` picks how camera frames
+are shaded (``envs.shading``): the protocol's frames, or the cheaper, labelled ``flat``.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from bridgelang.core.observation import Observation
 from bridgelang.envs import runtime
 from bridgelang.envs.fast_step import READ_OBSERVABLES, FastStepper
 from bridgelang.envs.kept_reset import DEFAULT_RESET, KeptModel, check_reset
+from bridgelang.envs.shading import DEFAULT_SHADING, apply_shading, check_shading
 from bridgelang.envs.protocol import DEFAULT_SIM, check_sim
 from bridgelang.envs.scene import SceneView
 from bridgelang.envs.suites import TaskSpec, goal_conjuncts, init_states
@@ -48,9 +50,11 @@ def seed_global_random(seed: int) -> None:
 
 class LiberoEnv:
     def __init__(self, task: TaskSpec, *, cameras: bool, camera_size: int = 256, env_seed: int = 0,
-                 camera_names: tuple[str, ...] = CAMERAS, sim: str = DEFAULT_SIM, reset: str = DEFAULT_RESET):
+                 camera_names: tuple[str, ...] = CAMERAS, sim: str = DEFAULT_SIM, reset: str = DEFAULT_RESET,
+                 shading: str = DEFAULT_SHADING):
         check_sim(sim)
         check_reset(reset)
+        check_shading(shading)
         runtime.prepare()
         from libero.libero.envs.env_wrapper import ControlEnv
 
@@ -70,6 +74,7 @@ class LiberoEnv:
         self.sim = sim
         self._stepper = None
         self.reset_path = reset
+        self.shading = shading
         self._kept = KeptModel.watch(self._env.env) if reset == "kept" else None
 
     @property
@@ -109,6 +114,12 @@ class LiberoEnv:
 
     def _after_reset(self) -> None:
         self._scene = SceneView(self._env)  # hard resets rebuild the model: ids may change
+        if self.cameras and self.shading != DEFAULT_SHADING:
+            # a hard reset makes a new render context, and the reset's frames were shaded in it
+            apply_shading(self._env.env.sim._render_context_offscreen, self.shading)
+            if self._rendering:
+                fresh = self._env.env._get_observations(force_update=True)
+                self._raw = {**self._raw, **{f"{n}_image": fresh[f"{n}_image"] for n in self.camera_names}}
         if self.sim != "stock":
             self._stepper = FastStepper(self._env.env, self.sim,
                                         read=READ_OBSERVABLES + tuple(f"{n}_image" for n in self.camera_names))

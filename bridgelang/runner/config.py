@@ -29,6 +29,7 @@ from bridgelang.core.record import SIMULATOR_PACKAGES, versions
 from bridgelang.core.run import CaseSelection, Resumed, RunMeta, record_differences
 from bridgelang.core.store import git_commit
 from bridgelang.envs.kept_reset import DEFAULT_RESET, check_reset
+from bridgelang.envs.shading import DEFAULT_SHADING, check_shading
 from bridgelang.envs.protocol import DEFAULT_SIM, check_sim, get_protocol
 from bridgelang.envs.suites import N_INIT_STATES, check_suite
 from bridgelang.planners import PLANNERS
@@ -57,12 +58,14 @@ class RunConfig:
     simulator: dict = field(default_factory=simulator_versions)
     sim: str = DEFAULT_SIM  # the simulator path (envs.protocol.SIM_PATHS)
     reset: str = DEFAULT_RESET  # the reset path (envs.kept_reset.RESETS): LIBERO's full rebuild, or the kept model
+    shading: str = DEFAULT_SHADING  # how camera frames are shaded (envs.shading.SHADINGS): the protocol's, or flat
     served: dict = field(default_factory=dict)  # what the policy's server said it hosts (``with_served``)
     sequencing: dict = field(default_factory=dict)  # the sequenced arms' detectors and replanning; stored filled in
 
     def __post_init__(self):
         check_sim(self.sim)
         check_reset(self.reset)
+        check_shading(self.shading)
         POLICIES.check(self.policy)
         PLANNERS.check(self.planner)
         get_protocol(self.protocol)
@@ -105,6 +108,8 @@ class RunConfig:
             del record["sim"]
         if record["reset"] == "full":  # likewise LIBERO's own reset
             del record["reset"]
+        if record["shading"] == DEFAULT_SHADING:  # and the protocol's frames
+            del record["shading"]
         return record
 
     @property
@@ -122,7 +127,8 @@ class RunConfig:
         """The configuration a run.json's ``run_config`` names, on this machine's simulator."""
         return cls(**{k: record[k] for k in ("policy", "planner", "protocol")},
                    policy_options=record.get("policy_options", {}), planner_options=record.get("planner_options", {}),
-                   sim=record.get("sim", "stock"), reset=record.get("reset", "full"), served=record.get("served", {}),
+                   sim=record.get("sim", "stock"), reset=record.get("reset", "full"),
+                   shading=record.get("shading", DEFAULT_SHADING), served=record.get("served", {}),
                    sequencing=record.get("sequencing", {}))
 
 
@@ -148,7 +154,7 @@ def _normalised(record: dict) -> dict:
         return {}
     # recorded before the simulator paths, the reset paths, or before servers said what they host
     record = {**record, "sim": record.get("sim", "stock"), "reset": record.get("reset", "full"),
-              "served": record.get("served", {})}
+              "shading": record.get("shading", DEFAULT_SHADING), "served": record.get("served", {})}
     try:
         read = RunConfig.from_record(record)
     except (ValueError, KeyError, TypeError):
@@ -199,14 +205,14 @@ class BenchConfig:
     @classmethod
     def from_options(cls, *, suites, modes, episodes, init_states, seeds, policy, planner, protocol,
                      planner_options=None, policy_options=None, sim=DEFAULT_SIM, delivery="append", detector="oracle",
-                     sequencing=None, reset=DEFAULT_RESET):
+                     sequencing=None, reset=DEFAULT_RESET, shading=DEFAULT_SHADING):
         if init_states:
             states = tuple(_ints(init_states, "--init-states"))
         else:
             if episodes < 1 or episodes > N_INIT_STATES:
                 raise ValueError(f"--episodes must be 1..{N_INIT_STATES}, got {episodes}")
             states = tuple(range(episodes))
-        run = RunConfig(policy=policy, planner=planner, protocol=protocol, sim=sim, reset=reset,
+        run = RunConfig(policy=policy, planner=planner, protocol=protocol, sim=sim, reset=reset, shading=shading,
                         policy_options=dict(policy_options or {}), planner_options=dict(planner_options or {}),
                         sequencing=dict(sequencing or {}))
         deliveries = _names(delivery, "--delivery", DELIVERIES)

@@ -14,6 +14,7 @@ from bridgelang.core.case import Case, donor_task
 from bridgelang.core.record import EpisodeRecord, versions
 from bridgelang.core.store import RECORDS, append_record
 from bridgelang.envs.kept_reset import DEFAULT_RESET
+from bridgelang.envs.shading import DEFAULT_SHADING
 from bridgelang.envs.libero_env import CAMERAS, LiberoEnv
 from bridgelang.envs.protocol import DEFAULT_SIM, get_protocol
 from bridgelang.envs.suites import get_task, tasks
@@ -30,8 +31,9 @@ class EnvPool:
     """Holds at most one env: the current task's."""
 
     def __init__(self, cameras: bool, camera_size: int, env_seed: int, camera_names=None, sim: str = DEFAULT_SIM,
-                 reset: str = DEFAULT_RESET):
+                 reset: str = DEFAULT_RESET, shading: str = DEFAULT_SHADING):
         self.cameras, self.camera_size, self.env_seed, self.sim, self.reset = cameras, camera_size, env_seed, sim, reset
+        self.shading = shading
         self.camera_names = camera_names
         self._key, self._env = None, None
         self.built = 0
@@ -40,7 +42,8 @@ class EnvPool:
         if self._key != task.key:
             self.close()
             self._env = LiberoEnv(task, cameras=self.cameras, camera_size=self.camera_size, env_seed=self.env_seed,
-                                  camera_names=self.camera_names or CAMERAS, sim=self.sim, reset=self.reset)
+                                  camera_names=self.camera_names or CAMERAS, sim=self.sim, reset=self.reset,
+                                  shading=self.shading)
             self._key = task.key
             self.built += 1
         return self._env
@@ -97,10 +100,11 @@ class BenchSession:
         if cameras is None:
             cameras = self.policy.info.needs_cameras or self.planner.info.needs_image
         self.envs = EnvPool(cameras, self.protocol.camera_size, self.protocol.env_seed, camera_names,
-                            sim=self.run_config.sim, reset=self.run_config.reset)
+                            sim=self.run_config.sim, reset=self.run_config.reset, shading=self.run_config.shading)
         self.config_hash = self.run_config.hash
         self.donors = DonorFrames(EnvPool(self.planner.info.needs_image, self.protocol.camera_size, self.protocol.env_seed,
-                                          sim=self.run_config.sim, reset=self.run_config.reset), self.protocol,
+                                          sim=self.run_config.sim, reset=self.run_config.reset,
+                                          shading=self.run_config.shading), self.protocol,
                                   self.planner.info)
         # A camera-on policy's episode is filmed as it is played: its frames are rendered anyway, and
         # replaying a model behind a server is not guaranteed to retrace the episode.
@@ -135,7 +139,8 @@ class BenchSession:
             suite=case.suite, task_id=case.task_id, init_state=case.init_state, seed=case.seed, mode=case.mode,
             run_id=self.run_id, config_hash=self.config_hash, task=task.language,
             policy=info.name, policy_kind=info.kind, planner=pinfo.name, planner_kind=pinfo.kind,
-            protocol=self.protocol.name, sim=self.run_config.sim, reset=self.run_config.reset, max_steps=max_steps,
+            protocol=self.protocol.name, sim=self.run_config.sim, reset=self.run_config.reset,
+            shading=self.run_config.shading, max_steps=max_steps,
             versions=versions(),
             shortcut_task=task.shortcut_key or None, **fields_of(instruction), **fields_of(outcome))
 

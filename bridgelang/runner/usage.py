@@ -19,6 +19,7 @@ from pathlib import Path
 from bridgelang import options as opts
 from bridgelang.core.run import META
 from bridgelang.envs.kept_reset import check_reset
+from bridgelang.envs.shading import check_shading
 from bridgelang.envs.protocol import check_sim, get_protocol
 from bridgelang.envs.suites import N_INIT_STATES, check_suite
 from bridgelang.planners import PLANNERS
@@ -32,7 +33,7 @@ CONFIG_HASH = re.compile(r"[0-9a-f]{12}")
 VIDEO_CHOICES = ("none", "failures", "all")
 # the options ``problems`` reads (pytest's own --strict and the --sequential ones are checked elsewhere)
 FLAGS = ("--suites", "--modes", "--policy", "--planner", "--policy-option", "--planner-option", "--protocol", "--sim",
-         "--reset", "--episodes", "--init-states", "--seeds", "--shard", "--video", "--plan-cache", "--reports-dir",
+         "--reset", "--shading", "--episodes", "--init-states", "--seeds", "--shard", "--video", "--plan-cache", "--reports-dir",
          "--baselines-dir", "--run-id", "--resume", "--gate-against")
 
 
@@ -50,6 +51,7 @@ def problems(values: Mapping[str, object], recorded_hashes: Callable[[Path], lis
     out += _one("--protocol", v.get("--protocol"), get_protocol)
     out += _one("--sim", v.get("--sim"), check_sim)
     out += _one("--reset", v.get("--reset"), check_reset)
+    out += _one("--shading", v.get("--shading"), check_shading)
     out += _init_states(v.get("--episodes"), v.get("--init-states"))
     out += _one("--seeds", v.get("--seeds"), lambda text: _integers(text, "seeds", 0))
     out += _one("--shard", v.get("--shard"), parse_shard, skip_none=True)

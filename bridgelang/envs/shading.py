@@ -1,0 +1,36 @@
+"""How camera frames are shaded: the protocol's frames, or a cheaper labelled option.
+
+On a CPU, EGL renders with Mesa's software rasteriser, and a frame's cost is its shading, not its
+pixels. ``protocol`` renders as LIBERO and robosuite do (MuJoCo's defaults: reflections and
+shadows on), the frames every published number was made with. ``flat`` turns off reflections and
+shadows in the offscreen render context: measured on libero_goal t00 here (llvmpipe), about half
+the time a frame, and 1.6% of agentview pixels differ from the protocol's (the table's reflection;
+mean absolute difference 1.8 of 255), 0.1% of the wrist view's (``benchmarks/episode_speed.py``
+measures both on its camera-on cases). Never the default: a policy trained on the protocol's
+frames sees other frames, so a run with ``flat`` is labelled in its config hash and every record.
+"""
+
+from __future__ import annotations
+
+SHADINGS = ("protocol", "flat")
+DEFAULT_SHADING = "protocol"
+_OFF = {"protocol": (), "flat": ("mjRND_REFLECTION", "mjRND_SHADOW")}
+
+
+def check_shading(shading: str) -> str:
+    if shading not in SHADINGS:
+        raise ValueError(f"unknown shading {shading!r}; expected one of {', '.join(SHADINGS)} (protocol: the frames "
+                         "LIBERO renders; flat: no reflections or shadows, cheaper, other pixels)")
+    return shading
+
+
+def apply_shading(render_context, shading: str) -> None:
+    """Set the render context's scene flags for ``shading`` (a hard reset makes a new context,
+    so this runs after every reset)."""
+    off = _OFF[check_shading(shading)]
+    if not off:  # the protocol's frames: the context as robosuite made it
+        return
+    import mujoco  # the simulator: only where a context exists
+
+    for name in off:
+        render_context.scn.flags[getattr(mujoco.mjtRndFlag, name)] = 0
