@@ -112,6 +112,17 @@ def test_a_language_run_is_extended_by_later_runs_and_a_disagreeing_case_is_refu
         lang.record_runs([tmp_path / "other.json"], "x", positive_control=False, out_dir=tmp_path / "bad")
 
 
+def test_a_run_recorded_before_and_after_its_resume_is_one_source(tmp_path):
+    arms, _, _ = _runs(tmp_path)
+    lines = (arms / "episodes.jsonl").read_text().splitlines()
+    (arms / "episodes.jsonl").write_text("\n".join(lines[:12]) + "\n")  # stopped after 12 episodes
+    first = lang.record_runs([arms], "ls", positive_control=False, out_dir=tmp_path / "first")
+    (arms / "episodes.jsonl").write_text("\n".join(lines) + "\n")  # resumed to the end
+    extended = json.loads(lang.record_runs([first, arms], "ls", positive_control=False, out_dir=tmp_path / "e").read_text())
+    assert [(s["run_id"], s["episodes"]) for s in extended["sources"]] == [("arms", 30)]
+    assert len(extended["episodes"]) == 30
+
+
 def test_one_label_is_one_cpu_class(tmp_path):
     runs = _runs(tmp_path)
     for run, cpu in zip(runs, ["x86-64-avx512-amd", "x86-64-avx2-intel", "x86-64-avx512-amd"]):

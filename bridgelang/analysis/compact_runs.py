@@ -150,10 +150,11 @@ def _keep(episodes: dict, episode: dict, source: Path) -> None:
 
 
 def _unique(sources: list[dict]) -> list[dict]:
-    seen, out = set(), []
+    """Each source once; a run recorded before and again after it was resumed (one run id: the
+    bench refuses a used id but to --resume it) is kept as its fuller record."""
+    out: dict[tuple, dict] = {}
     for s in sources:
-        key = (s["run_id"], s["commit"], s["episodes"], s.get("baseline"))
-        if key not in seen:
-            seen.add(key)
-            out.append(s)
-    return out
+        key = (s["run_id"], s["commit"], s.get("baseline"))
+        if key not in out or s["episodes"] > out[key]["episodes"]:
+            out[key] = s
+    return list(out.values())
