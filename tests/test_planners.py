@@ -292,7 +292,9 @@ def test_the_server_answers_503_while_the_model_loads(tiny_model, frame):
         with pytest.raises(openai.APIStatusError) as err:
             early.chat.completions.create(model="tiny", messages=_messages(frame), max_tokens=2)
         assert err.value.status_code == 503 and err.value.response.json()["error"]["code"] == "model_loading"
-        patient = openai.OpenAI(base_url=url, api_key="EMPTY", max_retries=8, timeout=30)  # the client retries 503
+        # the client retries a 503 with backoff (at most 8 s apart): 30 retries wait over three minutes for
+        # the load, which a loaded machine needs (8, about 35 s, were too few while benchmarks held the cores)
+        patient = openai.OpenAI(base_url=url, api_key="EMPTY", max_retries=30, timeout=30)
         assert patient.chat.completions.create(model="tiny", messages=_messages(frame), max_tokens=2).choices
     finally:
         stop_server(proc)
