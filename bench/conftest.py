@@ -142,7 +142,8 @@ def _bench_config(config) -> BenchConfig:
             config._bridgelang_bench = BenchConfig.from_options(
                 suites=o("--suites"), modes=o("--modes"), episodes=o("--episodes"),
                 init_states=o("--init-states"), seeds=o("--seeds"), policy=o("--policy"),
-                planner=o("--planner"), protocol=o("--protocol"), sim=o("--sim"), reset=o("--reset"), shading=o("--shading"),
+                planner=o("--planner"), protocol=o("--protocol"), sim=o("--sim"), reset=o("--reset"),
+                shading=o("--shading"),
                 planner_options=key_values(o("--planner-option")),
                 policy_options=key_values(o("--policy-option"), "--policy-option"),
                 delivery=o("--delivery"), detector=o("--detector"),

@@ -10,9 +10,10 @@ committed summaries from them.
 A compact run can be extended: a source may be a compact run written before, so a configuration's
 runs can be played over several sessions. A source may also be a recorded baseline
 (``baselines/recorded/*.json``, one suite's episodes of one run): the policy's and planner's kinds,
-which a baseline does not keep, are read from their registered classes. A case recorded twice must agree (outcome and
-trajectory hash), and all sources must share one config hash and one CPU class: a trajectory
-replays only on its own class, so runs of two classes are refused rather than paired.
+which a baseline does not keep, are read from their registered classes. A case recorded twice
+must agree (outcome and trajectory hash), and all sources must share one config hash and one CPU
+class: a trajectory replays only on its own class, so runs of two classes are refused rather
+than paired.
 """
 
 from __future__ import annotations
@@ -43,23 +44,21 @@ def record_compact(sources: list[Path], *, kind: str, label: str, fields: tuple[
     configuration; ``head`` adds the kind's own fields to the file's head."""
     seen_sources, episodes, kinds = [], {}, set()
     for source in map(Path, sources):
-        if source.is_file() and _kind_of(source) == "recorded":
-            seen, records = _recorded(source)
-            seen_sources.append(seen)
-            for r in records:
-                kinds.add(tuple(getattr(r, k) for k in LABELS))
-                _keep(episodes, {**{k: _plain(getattr(r, k)) for k in fields}, "success": r.succeeded}, source)
-            continue
         if source.is_file():
-            doc = _compact(source, kind)
-            seen_sources.extend(doc["sources"])
-            kinds.add(tuple(doc[k] for k in LABELS))
-            for e in doc["episodes"]:
-                _keep(episodes, e, source)
-            continue
-        meta, records = read_run(source)
-        seen_sources.append({"run_id": meta.run_id, "commit": meta.commit, "config_hash": meta.config_hash,
-                             "episodes": len(records), "versions": meta.versions})
+            doc = _read_json(source)
+            if doc.get("kind") != "recorded":
+                _check_kind(doc, kind, source)
+                seen_sources.extend(doc["sources"])
+                kinds.add(tuple(doc[k] for k in LABELS))
+                for e in doc["episodes"]:
+                    _keep(episodes, e, source)
+                continue
+            seen, records = _recorded(doc, source.name)
+        else:
+            meta, records = read_run(source)
+            seen = {"run_id": meta.run_id, "commit": meta.commit, "config_hash": meta.config_hash,
+                    "episodes": len(records), "versions": meta.versions}
+        seen_sources.append(seen)
         for r in records:
             kinds.add(tuple(getattr(r, k) for k in LABELS))
             _keep(episodes, {**{k: _plain(getattr(r, k)) for k in fields}, "success": r.succeeded}, source)
@@ -99,24 +98,15 @@ def _plain(value):
     return dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value
 
 
-def _kind_of(path: Path) -> str | None:
-    try:
-        doc = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None  # _compact names the file and the error
-    return doc.get("kind") if isinstance(doc, dict) else None
-
-
-def _recorded(path: Path) -> tuple[dict, list[EpisodeRecord]]:
-    """A recorded baseline as one source and its episodes, labelled with the kinds of its policy
-    and planner (a baseline keeps their names; the kinds are their registered classes' own)."""
-    doc = json.loads(path.read_text())
+def _recorded(doc: dict, name: str) -> tuple[dict, list[EpisodeRecord]]:
+    """A recorded baseline (file ``name``) as one source and its episodes, labelled with the kinds of
+    its policy and planner (a baseline keeps their names; the kinds are their registered classes' own)."""
     config, source = doc["config"], doc.get("source") or {}
     labels = {"policy": config["policy"], "policy_kind": _registered_kind("policy", config["policy"]),
               "planner": config["planner"], "planner_kind": _registered_kind("planner", config["planner"])}
     records = [dataclasses.replace(r, **labels) for r in baseline_records(doc)]
     seen = {"run_id": source.get("run_id"), "commit": source.get("commit"), "config_hash": config["config_hash"],
-            "episodes": len(records), "versions": source.get("versions") or {}, "baseline": path.name}
+            "episodes": len(records), "versions": source.get("versions") or {}, "baseline": name}
     return seen, records
 
 
@@ -124,19 +114,23 @@ def _registered_kind(role: str, name: str) -> str:
     registry = POLICIES if role == "policy" else PLANNERS
     info = getattr(registry.factory(name), "info", None)
     if info is None or not isinstance(getattr(info, "kind", None), str):
-        raise CompactRunError(f"the {role} {name!r} has no kind of its own class; record its bench runs instead of a baseline")
+        raise CompactRunError(f"the {role} {name!r} has no kind of its own class; "
+                              "record its bench runs instead of a baseline")
     return info.kind
 
 
-def _compact(path: Path, kind: str) -> dict:
+def _read_json(path: Path) -> dict:
     try:
         doc = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as e:
         raise CompactRunError(f"{path}: expected a run directory or a compact run (.json): {e}") from None
-    if not isinstance(doc, dict) or doc.get("kind") != kind:
-        got = doc.get("kind") if isinstance(doc, dict) else type(doc).__name__
-        raise CompactRunError(f"{path}: expected a run directory or a compact run of kind {kind!r}, got kind {got!r}")
-    return doc
+    return doc if isinstance(doc, dict) else {"kind": type(doc).__name__}
+
+
+def _check_kind(doc: dict, kind: str, path: Path) -> None:
+    if doc.get("kind") != kind:
+        raise CompactRunError(f"{path}: expected a run directory or a compact run of kind {kind!r}, "
+                              f"got kind {doc.get('kind')!r}")
 
 
 def _keep(episodes: dict, episode: dict, source: Path) -> None:

@@ -118,8 +118,7 @@ class LiberoEnv:
             # a hard reset makes a new render context, and the reset's frames were shaded in it
             apply_shading(self._env.env.sim._render_context_offscreen, self.shading)
             if self._rendering:
-                fresh = self._env.env._get_observations(force_update=True)
-                self._raw = {**self._raw, **{f"{n}_image": fresh[f"{n}_image"] for n in self.camera_names}}
+                self._render_into_observation()
         if self.sim != "stock":
             self._stepper = FastStepper(self._env.env, self.sim,
                                         read=READ_OBSERVABLES + tuple(f"{n}_image" for n in self.camera_names))
@@ -142,6 +141,9 @@ class LiberoEnv:
         if not self.cameras:
             raise RuntimeError("this env was made without cameras: nothing to render")
         self.set_cameras(True)
+        self._render_into_observation()
+
+    def _render_into_observation(self) -> None:
         fresh = self._env.env._get_observations(force_update=True)
         self._raw = {**self._raw, **{f"{n}_image": fresh[f"{n}_image"] for n in self.camera_names}}
 

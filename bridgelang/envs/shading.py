@@ -27,9 +27,7 @@ def check_shading(shading: str) -> str:
 def apply_shading(render_context, shading: str) -> None:
     """Set the render context's scene flags for ``shading`` (a hard reset makes a new context,
     so this runs after every reset)."""
-    off = _OFF[check_shading(shading)]
-    if not off:  # the protocol's frames: the context as robosuite made it
-        return
+    off = _OFF[check_shading(shading)]  # the protocol's: none, the context as robosuite made it
     import mujoco  # the simulator: only where a context exists
 
     for name in off:

@@ -33,8 +33,8 @@ CONFIG_HASH = re.compile(r"[0-9a-f]{12}")
 VIDEO_CHOICES = ("none", "failures", "all")
 # the options ``problems`` reads (pytest's own --strict and the --sequential ones are checked elsewhere)
 FLAGS = ("--suites", "--modes", "--policy", "--planner", "--policy-option", "--planner-option", "--protocol", "--sim",
-         "--reset", "--shading", "--episodes", "--init-states", "--seeds", "--shard", "--video", "--plan-cache", "--reports-dir",
-         "--baselines-dir", "--run-id", "--resume", "--gate-against")
+         "--reset", "--shading", "--episodes", "--init-states", "--seeds", "--shard", "--video", "--plan-cache",
+         "--reports-dir", "--baselines-dir", "--run-id", "--resume", "--gate-against")
 
 
 def problems(values: Mapping[str, object], recorded_hashes: Callable[[Path], list[str]] = lambda root: []) -> list[str]:
