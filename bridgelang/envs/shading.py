@@ -4,9 +4,9 @@ On a CPU, EGL renders with Mesa's software rasteriser, and a frame's cost is its
 pixels. ``protocol`` renders as LIBERO and robosuite do (MuJoCo's defaults: reflections and
 shadows on), the frames every published number was made with. ``flat`` turns off reflections and
 shadows in the offscreen render context: measured on libero_goal t00 here (llvmpipe), about half
-the time a frame, and 1.6% of agentview pixels differ from the protocol's (the table's reflection;
-mean absolute difference 1.8 of 255), 0.1% of the wrist view's (``benchmarks/episode_speed.py``
-measures both on its camera-on cases). Never the default: a policy trained on the protocol's
+the time a frame; of the protocol's pixels, 1.6% of agentview's and 0.1% of the wrist view's
+differ after the reset, 6.3% and 26.7% after one step (reflections in the table; mean absolute
+difference under 2.2 of 255; docs/simulator-paths.md). Never the default: a policy trained on the protocol's
 frames sees other frames, so a run with ``flat`` is labelled in its config hash and every record.
 """
 
