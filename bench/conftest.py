@@ -102,8 +102,8 @@ def pytest_addoption(parser):
     g.addoption("--sim", default=DEFAULT_SIM,
                 help=f"simulator path: {', '.join(SIM_PATHS)} (default {DEFAULT_SIM}; stock is robosuite's own step)")
     g.addoption("--reset", default=DEFAULT_RESET,
-                help=f"reset path: {', '.join(RESETS)} (default {DEFAULT_RESET}: LIBERO's hard reset, the model rebuilt "
-                     "every episode; kept: the task's compiled model kept, the same episodes, docs/simulator-paths.md)")
+                help=f"reset path: {', '.join(RESETS)} (default {DEFAULT_RESET}: the task's compiled model kept, the same "
+                     "episodes as full, LIBERO's hard reset with the model rebuilt every episode; docs/simulator-paths.md)")
     g.addoption("--shading", default=DEFAULT_SHADING,
                 help=f"camera frames: {', '.join(SHADINGS)} (default {DEFAULT_SHADING}: the frames LIBERO renders; "
                      "flat: no reflections or shadows, cheaper, other pixels, labelled in the config hash)")

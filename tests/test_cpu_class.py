@@ -148,3 +148,43 @@ def test_compare_says_which_pairs_are_on_another_trajectory_and_of_which_cpu_cla
     out = capsys.readouterr().out
     assert ("another trajectory, same CPU class (x86-64-avx512-intel): 2 paired episodes kept their outcome on "
             "another trajectory, a real change in what was played") in out and "other CPU class" not in out
+
+
+# -- the BLAS kernels follow the class, not the CPU model (envs.runtime.pin_blas_kernel) --------
+
+def test_each_x86_level_names_an_openblas_kernel_set_and_other_classes_none():
+    from bridgelang.envs.runtime import blas_kernel_for
+
+    assert blas_kernel_for("x86-64-avx512-amd") == blas_kernel_for("x86-64-avx512-intel") == "SkylakeX"
+    assert blas_kernel_for("x86-64-avx2-amd") == "Haswell"
+    assert [blas_kernel_for(c) for c in ("x86-64-sse", "aarch64-sve", "arm64", cpu.UNKNOWN)] == [None] * 4
+
+
+def _loaded_kernel(env: dict, code: str) -> str:
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in {**os.environ, **env}.items() if k != "OPENBLAS_CORETYPE" or "OPENBLAS_CORETYPE" in env}
+    probe = code + "\nimport numpy, threadpoolctl\n" \
+        "print([i['architecture'] for i in threadpoolctl.threadpool_info() if i['internal_api'] == 'openblas'][0])"
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout.strip()
+
+
+def test_numpy_loaded_after_the_pin_runs_the_class_s_kernels_and_a_user_s_choice_is_kept():
+    """A fresh process, as a bench worker or the CLI starts: numpy's OpenBLAS, loaded after
+    ``pin_threads``, reports the class's kernel set (on a CPU whose model OpenBLAS does not know,
+    it would otherwise fall back to another)."""
+    from bridgelang.envs.runtime import blas_kernel_for
+
+    expected = blas_kernel_for(cpu.cpu_class())
+    pinned = _loaded_kernel({}, "from bridgelang.envs import runtime; runtime.pin_threads()")
+    via_cli = _loaded_kernel({}, "import bridgelang.cli")
+    if expected is None:  # a class left to OpenBLAS: the pin must not have named a kernel
+        assert pinned == _loaded_kernel({}, "") and via_cli == pinned
+    else:
+        assert pinned == via_cli == expected
+    assert _loaded_kernel({"OPENBLAS_CORETYPE": "Haswell"}, "from bridgelang.envs import runtime; runtime.pin_threads()") \
+        == "Haswell"

@@ -118,6 +118,24 @@ def test_the_simulator_path_is_part_of_the_config_and_stock_keeps_the_old_hashes
         RunConfig(sim="fastest")
 
 
+def test_the_reset_path_is_recorded_and_the_paths_that_play_libero_s_trajectories_share_a_hash():
+    from bridgelang.envs.kept_reset import DEFAULT_RESET, SAME_TRAJECTORIES, check_reset, reset_path_for
+
+    full, kept = RunConfig(reset="full"), RunConfig(reset="kept")
+    assert DEFAULT_RESET == "kept" and RunConfig().reset == "kept" and set(SAME_TRAJECTORIES) == {"full", "kept"}
+    # the committed baselines were recorded with the full reset: they gate kept runs as they are
+    assert full.hash == kept.hash and "reset" not in kept.identity()
+    assert kept.as_record()["reset"] == "kept" and "reset: 'full' -> 'kept'" in kept.differences(full.as_record())
+    record = full.as_record()
+    del record["reset"]  # what every run.json before the reset paths existed holds
+    assert RunConfig.from_record(record).reset == "full"
+    # where the kept reset was not played against the full one, it resets in full
+    assert reset_path_for("kept", "libero_90") == "full" and reset_path_for("full", "libero_90") == "full"
+    assert reset_path_for("kept", "libero_goal") == "kept" and reset_path_for("kept", "libero_goal_lan") == "kept"
+    with pytest.raises(ValueError, match="unknown reset path 'fresh'; expected one of full, kept"):
+        check_reset("fresh")
+
+
 # --- with the simulator --------------------------------------------------------------------
 
 def _closed_loop_actions(suite: str, task_id: int, min_steps: int = 150):

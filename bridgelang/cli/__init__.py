@@ -10,10 +10,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from bridgelang.cli import (catalog, datasets, delivery, demos, exporting, gating, language, planning, runs, sequential,
-                            serving)
-from bridgelang.cli.common import formatter
-from bridgelang.core.errors import StoreError
+from bridgelang.envs import runtime
+
+runtime.pin_blas_kernel()  # before the command groups load numpy: episodes the CLI plays match the bench's
+
+from bridgelang.cli import (  # noqa: E402
+    catalog, datasets, delivery, demos, exporting, gating, language, planning, runs, sequential, serving)
+from bridgelang.cli.common import formatter  # noqa: E402
+from bridgelang.core.errors import StoreError  # noqa: E402
 
 GROUPS = (catalog, runs, sequential, exporting, gating, language, delivery, planning, serving, datasets, demos)
 DESCRIPTION = "The Plug-and-Think planner and its LIBERO benchmark harness (the bench itself: pytest bench)."

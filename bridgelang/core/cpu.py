@@ -12,6 +12,9 @@ docs/results/2026-12-17-cross-cpu-replay.md). The class is read from ``/proc/cpu
 - aarch64: the first ``Features`` line: ``aarch64-sve`` (sve) or ``aarch64``;
 - a machine without ``/proc/cpuinfo`` (macOS, Windows): its architecture's name alone, e.g.
   ``arm64``, and ``unknown`` when even that is empty.
+
+Within a class numpy's OpenBLAS would still pick kernels by CPU model; ``envs.runtime`` pins the
+class's kernel set before numpy loads, so one class runs one set.
 """
 
 from __future__ import annotations

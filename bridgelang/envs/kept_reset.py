@@ -27,7 +27,15 @@ import copy
 import numpy as np
 
 RESETS = ("full", "kept")
-DEFAULT_RESET = "full"
+DEFAULT_RESET = "kept"
+# The reset paths that play LIBERO's own trajectories, bit for bit (the determinism tests, and the
+# four-suite table replayed to the committed baseline's hashes): a run's config hash leaves the
+# path out, so a baseline recorded with either gates the other. A path that changed trajectories
+# would not be listed, and would be hashed.
+SAME_TRAJECTORIES = ("full", "kept")
+# Suites where the kept reset has not been played against the full one (the determinism tests cover
+# every task of the four suites and task 0 of every LIBERO-PRO suite): ``kept`` resets these in full.
+UNCHECKED_SUITES = ("libero_90",)
 
 
 def check_reset(reset: str) -> str:
@@ -35,6 +43,11 @@ def check_reset(reset: str) -> str:
         raise ValueError(f"unknown reset path {reset!r}; expected one of {', '.join(RESETS)} "
                          "(full: LIBERO's hard reset, the model rebuilt; kept: the compiled model kept)")
     return reset
+
+
+def reset_path_for(reset: str, suite: str) -> str:
+    """The reset an episode of ``suite`` gets: ``kept`` only where it is shown equal to the full one."""
+    return "full" if reset == "kept" and suite in UNCHECKED_SUITES else reset
 
 
 class KeptModel:

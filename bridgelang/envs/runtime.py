@@ -2,6 +2,7 @@
 
 - headless rendering by default (``MUJOCO_GL=egl`` works on Mesa's llvmpipe);
 - one thread per worker: two unpinned processes on two cores run slower than one;
+- numpy's OpenBLAS kernels chosen by the CPU class (``pin_blas_kernel``), not by the CPU model;
 - robosuite's "No private macro file found!" noise: we write the private macro file it asks
   for (a copy of its defaults), which is exactly what its own setup script does.
 """
@@ -12,12 +13,39 @@ import importlib.util
 import os
 import shutil
 
+from bridgelang.core.cpu import cpu_class
+
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+# OpenBLAS picks its kernels by CPU model when it loads, and on a model it does not know it falls
+# back to older ones: 0.3.31 runs Haswell's AVX2 kernels on AMD's Zen 5 but SkylakeX's AVX-512
+# ones on Zen 4, which round otherwise, so two machines of one CPU class played other
+# trajectories (docs/results/2026-12-25-kept-reset-default.md). Pinned to the class's instruction
+# level, the same class runs the same kernels. OpenBLAS's own names; a level not listed is left
+# to OpenBLAS.
+BLAS_KERNELS = {"avx512": "SkylakeX", "avx2": "Haswell"}
+BLAS_KERNEL_VAR = "OPENBLAS_CORETYPE"
+
+
+def blas_kernel_for(cpu: str) -> str | None:
+    """The OpenBLAS kernel set a CPU class runs: ``x86-64-avx512-amd`` -> SkylakeX."""
+    parts = cpu.split("-")
+    return BLAS_KERNELS.get(parts[2]) if len(parts) >= 3 and parts[:2] == ["x86", "64"] else None
+
+
+def pin_blas_kernel() -> None:
+    """Before numpy loads (OpenBLAS reads the variable once): the class's kernels, unless the
+    user chose some."""
+    kernel = blas_kernel_for(cpu_class())
+    if kernel is not None:
+        os.environ.setdefault(BLAS_KERNEL_VAR, kernel)
 
 
 def pin_threads() -> None:
+    """One thread per process, and the BLAS kernels of the CPU class: what numpy's BLAS must be
+    told before it loads."""
     for var in THREAD_VARS:
         os.environ.setdefault(var, "1")
+    pin_blas_kernel()
 
 
 def headless() -> None:

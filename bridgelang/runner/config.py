@@ -7,7 +7,8 @@ before building them: ``runner.usage``). Options are coerced into the backend's 
 dataclass (``bridgelang.options``) and kept with their defaults filled in. The config hash
 names exactly what makes two runs' episodes comparable: policy and the options that change what
 it does, planner likewise, what a policy's server said it hosts, the protocol (seeding rule
-included), the simulator path, the simulator packages' versions and the sequenced arms' options
+included), the simulator path (not the reset path while it plays LIBERO's trajectories: ``envs.kept_reset``),
+the simulator packages' versions and the sequenced arms' options
 (``runner.sequencing``). Options at their default and transport-only options (an address, a
 timeout) are not in it, so spelling out a default, or serving the same model on another port, is
 the same configuration. Resuming, merging and baselines are keyed by it. The CPU class in the
@@ -28,7 +29,7 @@ from bridgelang.core.case import DEFAULT_SEED, DELIVERIES, DETECTORS, MAIN_SUITE
 from bridgelang.core.record import SIMULATOR_PACKAGES, versions
 from bridgelang.core.run import CaseSelection, Resumed, RunMeta, record_differences
 from bridgelang.core.store import git_commit
-from bridgelang.envs.kept_reset import DEFAULT_RESET, check_reset
+from bridgelang.envs.kept_reset import DEFAULT_RESET, SAME_TRAJECTORIES, check_reset
 from bridgelang.envs.shading import DEFAULT_SHADING, check_shading
 from bridgelang.envs.protocol import DEFAULT_SIM, check_sim, get_protocol
 from bridgelang.envs.suites import N_INIT_STATES, check_suite
@@ -106,7 +107,7 @@ class RunConfig:
             del record["sequencing"]
         if record["sim"] == "stock":  # the path every run before the others existed used: their hashes stay
             del record["sim"]
-        if record["reset"] == "full":  # likewise LIBERO's own reset
+        if record["reset"] in SAME_TRAJECTORIES:  # LIBERO's own reset, or one that plays its trajectories
             del record["reset"]
         if record["shading"] == DEFAULT_SHADING:  # and the protocol's frames
             del record["shading"]
