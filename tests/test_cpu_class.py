@@ -153,11 +153,22 @@ def test_compare_says_which_pairs_are_on_another_trajectory_and_of_which_cpu_cla
 # -- the BLAS kernels follow the class, not the CPU model (envs.runtime.pin_blas_kernel) --------
 
 def test_each_x86_level_names_an_openblas_kernel_set_and_other_classes_none():
-    from bridgelang.envs.runtime import blas_kernel_for
+    from bridgelang.core.cpu import blas_kernel_for
 
     assert blas_kernel_for("x86-64-avx512-amd") == blas_kernel_for("x86-64-avx512-intel") == "SkylakeX"
     assert blas_kernel_for("x86-64-avx2-amd") == "Haswell"
     assert [blas_kernel_for(c) for c in ("x86-64-sse", "aarch64-sve", "arm64", cpu.UNKNOWN)] == [None] * 4
+
+
+def test_the_class_names_blas_kernels_the_environment_chose_other_than_its_own(monkeypatch):
+    assert cpu.with_blas_kernel("x86-64-avx512-amd", None) == "x86-64-avx512-amd"
+    assert cpu.with_blas_kernel("x86-64-avx512-amd", "skylakex") == "x86-64-avx512-amd"
+    assert cpu.with_blas_kernel("x86-64-avx512-amd", "Haswell") == "x86-64-avx512-amd+openblas-haswell"
+    assert cpu.with_blas_kernel("aarch64", "NEOVERSEN1") == "aarch64+openblas-neoversen1"
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "Prescott")
+    assert cpu.cpu_class() == cpu.machine_class() + "+openblas-prescott"
+    monkeypatch.delenv("OPENBLAS_CORETYPE")
+    assert cpu.cpu_class() == cpu.machine_class()
 
 
 def _loaded_kernel(env: dict, code: str) -> str:
@@ -177,9 +188,9 @@ def test_numpy_loaded_after_the_pin_runs_the_class_s_kernels_and_a_user_s_choice
     """A fresh process, as a bench worker or the CLI starts: numpy's OpenBLAS, loaded after
     ``pin_threads``, reports the class's kernel set (on a CPU whose model OpenBLAS does not know,
     it would otherwise fall back to another)."""
-    from bridgelang.envs.runtime import blas_kernel_for
+    from bridgelang.core.cpu import blas_kernel_for
 
-    expected = blas_kernel_for(cpu.cpu_class())
+    expected = blas_kernel_for(cpu.machine_class())
     pinned = _loaded_kernel({}, "from bridgelang.envs import runtime; runtime.pin_threads()")
     via_cli = _loaded_kernel({}, "import bridgelang.cli")
     if expected is None:  # a class left to OpenBLAS: the pin must not have named a kernel

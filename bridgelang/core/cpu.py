@@ -13,13 +13,16 @@ docs/results/2026-12-17-cross-cpu-replay.md). The class is read from ``/proc/cpu
 - a machine without ``/proc/cpuinfo`` (macOS, Windows): its architecture's name alone, e.g.
   ``arm64``, and ``unknown`` when even that is empty.
 
-Within a class numpy's OpenBLAS would still pick kernels by CPU model; ``envs.runtime`` pins the
-class's kernel set before numpy loads, so one class runs one set.
+Within a class numpy's OpenBLAS picks kernels by CPU model, or those ``OPENBLAS_CORETYPE``
+names; ``envs.runtime`` names the class's own (``BLAS_KERNELS``) before numpy loads, so one class
+runs one set. Where the environment already names another set, the class says so:
+``x86-64-avx512-amd+openblas-haswell`` (measured: docs/results/2026-12-25-kept-reset-default.md).
 """
 
 from __future__ import annotations
 
 import functools
+import os
 import platform
 from pathlib import Path
 
@@ -28,6 +31,10 @@ UNKNOWN = "CPU class unknown"  # how a run or baseline recorded before the class
 VENDORS = {"GenuineIntel": "intel", "AuthenticAMD": "amd"}
 X86 = ("x86_64", "amd64", "x86-64", "i386", "i686")
 ARM = ("aarch64", "arm64")
+# OpenBLAS's names of the kernel sets an x86-64 level runs (the ones it picks itself on the CPUs
+# the committed baselines were recorded on); a level not listed is left to OpenBLAS.
+BLAS_KERNELS = {"avx512": "SkylakeX", "avx2": "Haswell"}
+BLAS_KERNEL_VAR = "OPENBLAS_CORETYPE"
 
 
 def cpu_class_of(cpuinfo: str | None, machine: str) -> str:
@@ -67,14 +74,32 @@ def _x86_class(flags: set[str], vendor_id: str) -> str:
     return f"x86-64-{level}" + (f"-{vendor}" if vendor else "")
 
 
+def blas_kernel_for(cpu: str) -> str | None:
+    """The OpenBLAS kernel set a machine class runs: ``x86-64-avx512-amd`` -> SkylakeX."""
+    parts = cpu.split("-")
+    return BLAS_KERNELS.get(parts[2]) if len(parts) >= 3 and parts[:2] == ["x86", "64"] else None
+
+
+def with_blas_kernel(machine_class: str, chosen: str | None) -> str:
+    """The class, marked when ``OPENBLAS_CORETYPE`` names kernels other than the class's own."""
+    if not chosen or chosen.lower() == (blas_kernel_for(machine_class) or "").lower():
+        return machine_class
+    return f"{machine_class}+openblas-{chosen.lower()}"
+
+
 @functools.cache
-def cpu_class() -> str:
-    """This machine's class (read once)."""
+def machine_class() -> str:
+    """This machine's instruction-set class (read once)."""
     try:
         text = CPUINFO.read_text(errors="replace")
     except OSError:
         text = None
     return cpu_class_of(text, platform.machine())
+
+
+def cpu_class() -> str:
+    """The class a record names: the machine's, and the BLAS kernels where they are not its own."""
+    return with_blas_kernel(machine_class(), os.environ.get(BLAS_KERNEL_VAR))
 
 
 def shown(value: str | None) -> str:

@@ -13,29 +13,18 @@ import importlib.util
 import os
 import shutil
 
-from bridgelang.core.cpu import cpu_class
+from bridgelang.core.cpu import BLAS_KERNEL_VAR, blas_kernel_for, machine_class
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS", "NUMEXPR_NUM_THREADS")
-# OpenBLAS picks its kernels by CPU model when it loads, and on a model it does not know it falls
-# back to older ones: 0.3.31 runs Haswell's AVX2 kernels on AMD's Zen 5 but SkylakeX's AVX-512
-# ones on Zen 4, which round otherwise, so two machines of one CPU class played other
-# trajectories (docs/results/2026-12-25-kept-reset-default.md). Pinned to the class's instruction
-# level, the same class runs the same kernels. OpenBLAS's own names; a level not listed is left
-# to OpenBLAS.
-BLAS_KERNELS = {"avx512": "SkylakeX", "avx2": "Haswell"}
-BLAS_KERNEL_VAR = "OPENBLAS_CORETYPE"
-
-
-def blas_kernel_for(cpu: str) -> str | None:
-    """The OpenBLAS kernel set a CPU class runs: ``x86-64-avx512-amd`` -> SkylakeX."""
-    parts = cpu.split("-")
-    return BLAS_KERNELS.get(parts[2]) if len(parts) >= 3 and parts[:2] == ["x86", "64"] else None
 
 
 def pin_blas_kernel() -> None:
-    """Before numpy loads (OpenBLAS reads the variable once): the class's kernels, unless the
-    user chose some."""
-    kernel = blas_kernel_for(cpu_class())
+    """Before numpy loads (OpenBLAS reads the variable once): the class's kernel set, so that two
+    machines of one class round alike. Left to itself OpenBLAS picks by CPU model; a set the
+    environment already names is kept, and the records' CPU class names it
+    (``core.cpu.cpu_class``): on this project's machine the environment named Haswell's AVX2
+    kernels on an AVX-512 CPU, and every trajectory differed from the baselines'."""
+    kernel = blas_kernel_for(machine_class())
     if kernel is not None:
         os.environ.setdefault(BLAS_KERNEL_VAR, kernel)
 
