@@ -7,9 +7,10 @@ with the full reset, and the fast step with the kept reset (``envs.kept_reset``)
 Every case (suite, task, init state; mode none, seed 7, the scripted reference policy, no
 planner) is played on each arm by the same worker, task by task and arm after arm, each arm
 with an env of its own kept across the task's cases (as the bench keeps one per worker), so the
-kept reset's saving is what a bench run sees: a task's first episode builds the env on every
-arm, the next ones reset it. A case's time is the whole ``BenchSession.play``: the reset, the
-settle and every step. Camera-on episodes (the protocol's two 256-px views rendered every step,
+kept reset's saving is what a bench run sees: a task's first episode hard-resets on every arm,
+the next ones reset it. A case's time is the whole ``BenchSession.play``: the reset, the settle
+and every step; building the task's env (robosuite's constructor, once per task and arm, before
+the first episode) is timed apart and printed, with the speed-up it leaves. Camera-on episodes (the protocol's two 256-px views rendered every step,
 as a VLA policy is served them) are played on ``--camera-cases`` cases with the full and the kept
 reset, and with the kept reset and ``flat`` shading (``envs.shading``: no reflections or shadows,
 labelled, not the protocol's frames; its speed-up over the camera-on kept reset is printed, and
@@ -52,6 +53,7 @@ def _name(sim: str, reset: str, cameras: bool, shading: str = "protocol") -> str
 def _play_task(cases: list[tuple], arms, out: Path) -> list[dict]:
     """One task's cases on every arm, arm after arm, each with its own session (and env)."""
     from bridgelang.core.case import Case
+    from bridgelang.envs.suites import get_task
     from bridgelang.runner.config import RunConfig
     from bridgelang.runner.session import BenchSession
 
@@ -61,12 +63,19 @@ def _play_task(cases: list[tuple], arms, out: Path) -> list[dict]:
         config = RunConfig(policy="scripted", planner="none", sim=sim, reset=reset, shading=shading)
         session = BenchSession(config, name, out / name, cameras=cameras)
         try:
+            # the env is built before the first episode (robosuite's constructor compiles the model
+            # and resets once): timed apart, since an episode runs from its reset to its last step
+            start = time.perf_counter()
+            session.envs.get(get_task(*cases[0][:2]))
+            build = time.perf_counter() - start
             for suite, task_id, init in cases:
                 start = time.perf_counter()
                 record = session.play(Case(suite, task_id, init, 7, "none"))
                 rows.append({"arm": name, "suite": suite, "task_id": task_id, "init_state": init,
-                             "seconds": time.perf_counter() - start, "steps": record.steps, "success": record.succeeded,
-                             "status": record.status, "trajectory_hash": record.trajectory_hash})
+                             "seconds": time.perf_counter() - start, "build_s": build, "steps": record.steps,
+                             "success": record.succeeded, "status": record.status,
+                             "trajectory_hash": record.trajectory_hash})
+                build = 0.0
         finally:
             session.close()
     return rows
@@ -104,9 +113,10 @@ def plan(suites: list[str], inits: list[int], camera_cases: int, quick: bool) ->
 
 
 def summarise(rows: list[dict]) -> dict:
-    total = {}
+    total, built = {}, {}
     for row in rows:
         total[row["arm"]] = total.get(row["arm"], 0.0) + row["seconds"]
+        built[row["arm"]] = built.get(row["arm"], 0.0) + row.get("build_s", 0.0)
     hashes = {(r["arm"], r["suite"], r["task_id"], r["init_state"]): r["trajectory_hash"] for r in rows}
     # the kept reset's cases against the full reset's, and flat shading's against the protocol's
     # (the scripted policy reads no image, so its trajectory must not move)
@@ -116,8 +126,11 @@ def summarise(rows: list[dict]) -> dict:
     stock, kept = total.get(_name("stock", "full", False)), total.get(_name("fast", "kept", False))
     cam_full, cam_kept = total.get(_name("fast", "full", True)), total.get(_name("fast", "kept", True))
     cam_flat = total.get(_name("fast", "kept", True, "flat"))
-    return {"seconds": total, "identical": identical, "compared": len(pairs),
+    with_builds = {arm: total[arm] + built[arm] for arm in total}
+    stock_built, kept_built = with_builds.get(_name("stock", "full", False)), with_builds.get(_name("fast", "kept", False))
+    return {"seconds": total, "build_seconds": built, "identical": identical, "compared": len(pairs),
             "episode_speedup": stock / kept if stock and kept else None,
+            "with_builds_speedup": stock_built / kept_built if stock_built and kept_built else None,
             "fast_full_speedup": stock / total[_name("fast", "full", False)] if stock else None,
             "camera_speedup": cam_full / cam_kept if cam_full and cam_kept else None,
             "flat_speedup": cam_kept / cam_flat if cam_kept and cam_flat else None,
@@ -155,11 +168,17 @@ def main(argv=None) -> int:
     (out / "episode_speed.json").write_text(json.dumps({"summary": s, "cases": rows}, indent=1) + "\n")
     for arm, seconds in sorted(s["seconds"].items()):
         n = sum(r["arm"] == arm for r in rows)
-        print(f"{arm:>22}: {n} episodes, {seconds:.1f} s ({seconds / n:.2f} s an episode)")
+        print(f"{arm:>22}: {n} episodes, {seconds:.1f} s ({seconds / n:.2f} s an episode, reset to last step);"
+              f" {s['build_seconds'][arm]:.1f} s building envs")
     if s["differing"]:
         print("kept reset differs from the full reset on: " + ", ".join(s["differing"]))
+    from bridgelang.envs.kept_reset import UNCHECKED_SUITES  # after the workers: it loads numpy
+
+    print("kept reset falls back to the full reset on: " + ", ".join(UNCHECKED_SUITES)
+          + " (not played against the full reset; envs.kept_reset.UNCHECKED_SUITES)")
     fmt = lambda x: "n/a" if x is None else f"{x:.2f}"  # noqa: E731
     print(f"flat shading (labelled, not the protocol's frames): {fmt(s['flat_speedup'])}x the camera-on kept reset")
+    print(f"with the env builds counted too: {fmt(s['with_builds_speedup'])}x stock + full")
     print(f"episode_speedup={fmt(s['episode_speedup'])} camera_speedup={fmt(s['camera_speedup'])} "
           f"identical={s['identical']}/{s['compared']}")
     return 0

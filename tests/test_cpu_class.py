@@ -125,7 +125,8 @@ def test_the_gate_says_same_cpu_class_for_a_real_change_and_unknown_for_an_old_b
 
 
 def test_a_committed_baseline_has_no_cpu_class_and_reads_as_unknown():
-    path = max((ROOT / "baselines" / "recorded").glob("scripted__scene__none__libero_goal__*.json"))
+    # recorded before the class was (2026-12-15); the scripted none baselines were written again since
+    path = ROOT / "baselines" / "recorded" / "scripted__scene__none+cleaned__libero_goal__bdb541f7d602.json"
     base = bl.baseline_records(bl.read_baseline(path))
     assert all(CPU_CLASS not in r.versions for r in base) and base[0].versions.get("mujoco")
     run = [EpisodeRecord.from_dict({**r.to_dict(), "trajectory_hash": "another", "versions": {CPU_CLASS: "x86-64-avx2-amd"}})
