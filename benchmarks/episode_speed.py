@@ -174,8 +174,8 @@ def main(argv=None) -> int:
         print("kept reset differs from the full reset on: " + ", ".join(s["differing"]))
     from bridgelang.envs.kept_reset import UNCHECKED_SUITES  # after the workers: it loads numpy
 
-    print("kept reset falls back to the full reset on: " + ", ".join(UNCHECKED_SUITES)
-          + " (not played against the full reset; envs.kept_reset.UNCHECKED_SUITES)")
+    print("kept reset falls back to the full reset on: " + (", ".join(UNCHECKED_SUITES) or "no suite")
+          + " (suites not played against the full reset: envs.kept_reset.UNCHECKED_SUITES)")
     fmt = lambda x: "n/a" if x is None else f"{x:.2f}"  # noqa: E731
     print(f"flat shading (labelled, not the protocol's frames): {fmt(s['flat_speedup'])}x the camera-on kept reset")
     print(f"with the env builds counted too: {fmt(s['with_builds_speedup'])}x stock + full")

@@ -33,9 +33,10 @@ DEFAULT_RESET = "kept"
 # path out, so a baseline recorded with either gates the other. A path that changed trajectories
 # would not be listed, and would be hashed.
 SAME_TRAJECTORIES = ("full", "kept")
-# Suites where the kept reset has not been played against the full one (the determinism tests cover
-# every task of the four suites and task 0 of every LIBERO-PRO suite): ``kept`` resets these in full.
-UNCHECKED_SUITES = ("libero_90",)
+# Suites where the kept reset has not been played against the full one: ``kept`` resets these in
+# full. None now: the determinism tests found equal hashes on every task of the four suites and of
+# libero_90, and on task 0 of every LIBERO-PRO suite (docs/simulator-paths.md).
+UNCHECKED_SUITES: tuple[str, ...] = ()
 
 
 def check_reset(reset: str) -> str:
