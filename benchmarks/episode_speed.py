@@ -10,8 +10,8 @@ with an env of its own kept across the task's cases (as the bench keeps one per 
 kept reset's saving is what a bench run sees: a task's first episode hard-resets on every arm,
 the next ones reset it. A case's time is the whole ``BenchSession.play``: the reset, the settle
 and every step; building the task's env (robosuite's constructor, once per task and arm, before
-the first episode) is timed apart and printed, with the speed-up it leaves. Camera-on episodes (the protocol's two 256-px views rendered every step,
-as a VLA policy is served them) are played on ``--camera-cases`` cases with the full and the kept
+the first episode) is timed apart and printed, with the speed-up it leaves. Camera-on episodes
+(the protocol's two 256-px views rendered every step, as a VLA policy is served them) are played on ``--camera-cases`` cases with the full and the kept
 reset, and with the kept reset and ``flat`` shading (``envs.shading``: no reflections or shadows,
 labelled, not the protocol's frames; its speed-up over the camera-on kept reset is printed, and
 its trajectories must equal the protocol's, since the scripted policy reads no image).
@@ -172,10 +172,6 @@ def main(argv=None) -> int:
               f" {s['build_seconds'][arm]:.1f} s building envs")
     if s["differing"]:
         print("kept reset differs from the full reset on: " + ", ".join(s["differing"]))
-    from bridgelang.envs.kept_reset import UNCHECKED_SUITES  # after the workers: it loads numpy
-
-    print("kept reset falls back to the full reset on: " + (", ".join(UNCHECKED_SUITES) or "no suite")
-          + " (suites not played against the full reset: envs.kept_reset.UNCHECKED_SUITES)")
     fmt = lambda x: "n/a" if x is None else f"{x:.2f}"  # noqa: E731
     print(f"flat shading (labelled, not the protocol's frames): {fmt(s['flat_speedup'])}x the camera-on kept reset")
     print(f"with the env builds counted too: {fmt(s['with_builds_speedup'])}x stock + full")

@@ -177,7 +177,8 @@ def _loaded_kernel(env: dict, code: str) -> str:
     import subprocess
     import sys
 
-    env = {k: v for k, v in {**os.environ, **env}.items() if k != "OPENBLAS_CORETYPE" or "OPENBLAS_CORETYPE" in env}
+    inherited = {k: v for k, v in os.environ.items() if k != cpu.BLAS_KERNEL_VAR}  # this machine's sets one
+    env = {**inherited, **env}
     probe = code + "\nimport numpy, threadpoolctl\n" \
         "print([i['architecture'] for i in threadpoolctl.threadpool_info() if i['internal_api'] == 'openblas'][0])"
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
@@ -187,8 +188,7 @@ def _loaded_kernel(env: dict, code: str) -> str:
 
 def test_numpy_loaded_after_the_pin_runs_the_class_s_kernels_and_a_user_s_choice_is_kept():
     """A fresh process, as a bench worker or the CLI starts: numpy's OpenBLAS, loaded after
-    ``pin_threads``, reports the class's kernel set (on a CPU whose model OpenBLAS does not know,
-    it would otherwise fall back to another)."""
+    ``pin_threads``, reports the class's kernel set (left to itself OpenBLAS picks by CPU model)."""
     from bridgelang.core.cpu import blas_kernel_for
 
     expected = blas_kernel_for(cpu.machine_class())

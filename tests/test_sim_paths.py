@@ -118,9 +118,8 @@ def test_the_simulator_path_is_part_of_the_config_and_stock_keeps_the_old_hashes
         RunConfig(sim="fastest")
 
 
-def test_the_reset_path_is_recorded_and_the_paths_that_play_libero_s_trajectories_share_a_hash(monkeypatch):
-    from bridgelang.envs import kept_reset
-    from bridgelang.envs.kept_reset import DEFAULT_RESET, SAME_TRAJECTORIES, check_reset, reset_path_for
+def test_the_reset_path_is_recorded_and_the_paths_that_play_libero_s_trajectories_share_a_hash():
+    from bridgelang.envs.kept_reset import DEFAULT_RESET, SAME_TRAJECTORIES, check_reset
 
     full, kept = RunConfig(reset="full"), RunConfig(reset="kept")
     assert DEFAULT_RESET == "kept" and RunConfig().reset == "kept" and set(SAME_TRAJECTORIES) == {"full", "kept"}
@@ -130,11 +129,6 @@ def test_the_reset_path_is_recorded_and_the_paths_that_play_libero_s_trajectorie
     record = full.as_record()
     del record["reset"]  # what every run.json before the reset paths existed holds
     assert RunConfig.from_record(record).reset == "full"
-    # every suite has been played on both paths; one that had not would reset in full
-    assert kept_reset.UNCHECKED_SUITES == () and reset_path_for("kept", "libero_90") == "kept"
-    monkeypatch.setattr(kept_reset, "UNCHECKED_SUITES", ("libero_90",))
-    assert reset_path_for("kept", "libero_90") == "full" and reset_path_for("full", "libero_90") == "full"
-    assert reset_path_for("kept", "libero_goal") == "kept" and reset_path_for("kept", "libero_goal_lan") == "kept"
     with pytest.raises(ValueError, match="unknown reset path 'fresh'; expected one of full, kept"):
         check_reset("fresh")
 

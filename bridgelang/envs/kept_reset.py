@@ -33,10 +33,6 @@ DEFAULT_RESET = "kept"
 # path out, so a baseline recorded with either gates the other. A path that changed trajectories
 # would not be listed, and would be hashed.
 SAME_TRAJECTORIES = ("full", "kept")
-# Suites where the kept reset has not been played against the full one: ``kept`` resets these in
-# full. None now: the determinism tests found equal hashes on every task of the four suites and of
-# libero_90, and on task 0 of every LIBERO-PRO suite (docs/simulator-paths.md).
-UNCHECKED_SUITES: tuple[str, ...] = ()
 
 
 def check_reset(reset: str) -> str:
@@ -44,11 +40,6 @@ def check_reset(reset: str) -> str:
         raise ValueError(f"unknown reset path {reset!r}; expected one of {', '.join(RESETS)} "
                          "(full: LIBERO's hard reset, the model rebuilt; kept: the compiled model kept)")
     return reset
-
-
-def reset_path_for(reset: str, suite: str) -> str:
-    """The reset an episode of ``suite`` gets: ``kept`` only where it is shown equal to the full one."""
-    return "full" if reset == "kept" and suite in UNCHECKED_SUITES else reset
 
 
 class KeptModel:

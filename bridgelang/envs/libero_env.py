@@ -33,7 +33,7 @@ import numpy as np
 from bridgelang.core.observation import Observation
 from bridgelang.envs import runtime
 from bridgelang.envs.fast_step import READ_OBSERVABLES, FastStepper
-from bridgelang.envs.kept_reset import DEFAULT_RESET, KeptModel, check_reset, reset_path_for
+from bridgelang.envs.kept_reset import DEFAULT_RESET, KeptModel, check_reset
 from bridgelang.envs.shading import DEFAULT_SHADING, apply_shading, check_shading
 from bridgelang.envs.protocol import DEFAULT_SIM, check_sim
 from bridgelang.envs.scene import SceneView
@@ -73,9 +73,9 @@ class LiberoEnv:
         self._rendering = cameras
         self.sim = sim
         self._stepper = None
-        self.reset_path = reset_path_for(reset, task.suite)
+        self.reset_path = reset
         self.shading = shading
-        self._kept = KeptModel.watch(self._env.env) if self.reset_path == "kept" else None
+        self._kept = KeptModel.watch(self._env.env) if reset == "kept" else None
 
     @property
     def n_init_states(self) -> int:

@@ -13,7 +13,7 @@ from pathlib import Path
 from bridgelang.core.case import Case, donor_task
 from bridgelang.core.record import EpisodeRecord, versions
 from bridgelang.core.store import RECORDS, append_record
-from bridgelang.envs.kept_reset import DEFAULT_RESET, reset_path_for
+from bridgelang.envs.kept_reset import DEFAULT_RESET
 from bridgelang.envs.shading import DEFAULT_SHADING
 from bridgelang.envs.libero_env import CAMERAS, LiberoEnv
 from bridgelang.envs.protocol import DEFAULT_SIM, get_protocol
@@ -139,7 +139,7 @@ class BenchSession:
             suite=case.suite, task_id=case.task_id, init_state=case.init_state, seed=case.seed, mode=case.mode,
             run_id=self.run_id, config_hash=self.config_hash, task=task.language,
             policy=info.name, policy_kind=info.kind, planner=pinfo.name, planner_kind=pinfo.kind,
-            protocol=self.protocol.name, sim=self.run_config.sim, reset=reset_path_for(self.run_config.reset, case.suite),
+            protocol=self.protocol.name, sim=self.run_config.sim, reset=self.run_config.reset,
             shading=self.run_config.shading, max_steps=max_steps,
             versions=versions(),
             shortcut_task=task.shortcut_key or None, **fields_of(instruction), **fields_of(outcome))
