@@ -115,6 +115,28 @@ def test_the_kept_reset_plays_the_episodes_of_the_full_reset(suite, task_id):
     assert len(set(hashes["kept"][:3])) == 3  # three init states: three episodes the hash tells apart
 
 
+@pytest.mark.parametrize("suite, task_id", [("libero_goal", 0), ("libero_10", 9)])
+def test_episodes_leave_the_compiled_assets_as_compiled(suite, task_id):
+    """Why the kept reset may leave textures, meshes and their BVH trees out of what it restores:
+    episodes (the articulated microwave's among them) and resets never write them."""
+    import numpy as np
+
+    from bridgelang.envs.kept_reset import ASSET_ARRAYS
+    from bridgelang.envs.libero_env import LiberoEnv
+
+    with LiberoEnv(tasks(suite)[task_id], cameras=False, reset="kept") as env:
+        play(env, suite, task_id, 0)  # the first reset compiles the model the kept reset keeps
+        model = env._env.env.sim.model._model
+        compiled = {name: np.array(getattr(model, name)) for name in dir(model) if name.startswith(ASSET_ARRAYS)}
+        assert sum(a.nbytes for a in compiled.values()) > 50e6  # the bulk of the model: textures, meshes
+        for init_state in (1, 2):
+            play(env, suite, task_id, init_state)
+        assert env._env.env.sim.model._model is model  # kept, not rebuilt
+        # bytes, not values: a few degenerate polygons' normals are NaN, as compiled
+        changed = [name for name, array in compiled.items() if getattr(model, name).tobytes() != array.tobytes()]
+    assert not changed, f"episodes wrote compiled assets the kept reset does not restore: {changed}"
+
+
 def test_libero_s_model_assembly_draws_no_global_random_numbers():
     """Why the kept reset can skip ``_load_model``: assembling the model draws nothing from the
     global generators, so the seeded placement ``_reset_internal`` draws after it is the same."""

@@ -70,6 +70,26 @@ def test_the_compiled_controller_gives_robosuites_torques_bit_for_bit():
         assert np.array_equal(ctrl[7:], 0.04 * np.array([-0.2, 0.2]))
 
 
+def test_the_compiled_loop_gives_way_to_the_python_loop_past_half_the_arena():
+    """A MuJoCo error ends the process in the compiled loop and raises in the bindings: the
+    stepper runs the Python loop once the arena's peak use passes half of it."""
+    from types import SimpleNamespace
+
+    from bridgelang.envs.fast_step import FastStepper
+
+    stepper = object.__new__(FastStepper)  # the rule alone: no env to bind
+    stepper.compiled, stepper._kernel_linked = True, True
+    stepper.m = SimpleNamespace(narena=1000)
+    for arena, stack, allowed in ((10, 5, True), (300, 199, True), (300, 200, False), (600, 0, False)):
+        stepper.d = SimpleNamespace(maxuse_arena=arena, maxuse_stack=stack)
+        assert stepper.compiled_loop_allowed() is allowed, (arena, stack)
+    stepper.d = SimpleNamespace(maxuse_arena=0, maxuse_stack=0)
+    stepper._kernel_linked = False  # no MuJoCo library found to link: the Python loop
+    assert not stepper.compiled_loop_allowed()
+    stepper._kernel_linked, stepper.compiled = True, False  # asked for the Python loop
+    assert not stepper.compiled_loop_allowed()
+
+
 def test_the_observable_timers_sample_where_robosuites_do():
     from robosuite.utils.observables import Observable, sensor
 
@@ -156,14 +176,18 @@ def _closed_loop_actions(suite: str, task_id: int, min_steps: int = 150):
     return task, case, actions
 
 
-def _replay(task, case, actions, sim: str) -> dict:
+def _replay(task, case, actions, sim: str, compiled: bool = True) -> dict:
     from bridgelang.envs.libero_env import LiberoEnv
     from bridgelang.envs.protocol import SETTLE_ACTION, get_protocol
 
     qpos, qvel, eef = [], [], []
     with LiberoEnv(task, cameras=False, sim=sim) as env:
         env.reset(case.init_state, case.scene_seed)
+        stepper = env._stepper  # None on stock: robosuite's own step
+        if stepper is not None:
+            stepper.compiled = compiled
         for action in [np.array(SETTLE_ACTION)] * get_protocol("openvla").settle_steps + list(actions):
+            assert stepper is None or stepper.compiled_loop_allowed() == compiled
             env.step(action)
             d = env._env.env.sim.data
             qpos.append(d.qpos.copy())
@@ -175,7 +199,8 @@ def _replay(task, case, actions, sim: str) -> dict:
 @pytest.fixture(scope="module", params=SAMPLE, ids=[f"{s}-t{t:02d}" for s, t in SAMPLE])
 def replays(request):
     task, case, actions = _closed_loop_actions(*request.param)
-    return {sim: _replay(task, case, actions, sim) for sim in ("stock", "exact", "fast")}
+    out = {sim: _replay(task, case, actions, sim) for sim in ("stock", "exact", "fast")}
+    return out | {f"{sim}-python": _replay(task, case, actions, sim, compiled=False) for sim in ("exact", "fast")}
 
 
 @pytest.mark.sim
@@ -186,6 +211,15 @@ def test_the_exact_path_is_bit_identical_to_stock(replays):
         differs = np.any(stock[key] != exact[key], axis=1)
         assert not differs.any(), f"{key} first differs at step {np.argmax(differs)}"
     assert stock["success"] == exact["success"]
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("sim", ["fast", "exact"])
+def test_the_compiled_substep_loop_gives_the_python_loop_s_bits(replays, sim):
+    compiled, python = replays[sim], replays[f"{sim}-python"]
+    for key in ("qpos", "qvel", "eef"):
+        differs = np.any(compiled[key] != python[key], axis=1)
+        assert not differs.any(), f"{sim} {key} first differs at step {np.argmax(differs)}"
 
 
 @pytest.mark.sim

@@ -28,6 +28,10 @@ This stepper keeps the physics and the controller law and removes the repetition
   substep robosuite would have computed them.
 - The success check runs once per step instead of three times; it reads the simulator, never
   an observable.
+- A step's substeps run in one compiled loop (``osc_kernel.begin``/``substeps``: MuJoCo's C
+  functions and the law, no Python between substeps) and stop only where an observable is
+  sampled. ``compiled=False``, or an arena past half full, runs the same calls through the
+  Python bindings, with the same bits.
 """
 
 from __future__ import annotations
@@ -47,13 +51,14 @@ class FastStepper:
     """Steps one robosuite single-arm OSC_POSE env; re-bind after every hard reset (the model,
     and with it every id, is rebuilt)."""
 
-    def __init__(self, env, path: str, *, read: tuple[str, ...] = READ_OBSERVABLES):
+    def __init__(self, env, path: str, *, read: tuple[str, ...] = READ_OBSERVABLES, compiled: bool = True):
         if path not in EXTRA_SOLVES:
             raise ValueError(f"unknown simulator path {path!r} for the fast stepper: expected one of "
                              f"{', '.join(EXTRA_SOLVES)}")
         self.env = env
         self.path = path
         self.read = tuple(read)
+        self.compiled = compiled  # False: every substep through the Python bindings (same bits, slower)
         self.success = False
         self.bind()
 
@@ -99,6 +104,9 @@ class FastStepper:
         self._jacp, self._jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         self._full_mass = np.zeros((m.nv, m.nv))
         self._vel_stage = mujoco.mjtStage.mjSTAGE_VEL
+        self._extra = EXTRA_SOLVES[self.path]
+        self._kernel, self._kernel_linked = osc_kernel, osc_kernel.MUJOCO_LIBRARY is not None
+        self._m_address, self._d_address = m._address, d._address
         # what the controller read at its last update (a reset leaves it from before the init state)
         n = len(self.qvel_index)
         self._ee_pos = np.array(ctrl.ee_pos, dtype=np.float64)
@@ -112,32 +120,73 @@ class FastStepper:
         self._mass = np.array(np.reshape(ctrl.mass_matrix, (n, n)), dtype=np.float64, order="F")
         self._kp, self._kd = np.asarray(ctrl.kp, dtype=np.float64), np.asarray(ctrl.kd, dtype=np.float64)
         self._initial_joint = np.asarray(ctrl.initial_joint, dtype=np.float64)
+        # what the compiled loop reads and writes, in its argument order (bound to this MjData)
+        self._reading = (self.site, self._jacp, self._jacr, self._full_mass, d.qM, self._site_xpos, self._site_xmat,
+                         self._qpos, self._qvel, self.qpos_index, self.qvel_index, self._ee_pos, self._ee_ori_mat,
+                         self._ee_vel, self._joint_pos, self._joint_vel, self._j_pos, self._j_ori, self._j_full,
+                         self._mass)
 
     # --- one env step -------------------------------------------------------------------------
 
     def step(self, action: np.ndarray) -> dict:
-        env, ctrl = self.env, self.ctrl
+        env = self.env
         if env.done:
             raise ValueError("executing action in terminated episode")
         env.timestep += 1
-        mj, m, d = self._mj, self.m, self.d
         arm_action, grip_action = action[: self.control_dim], action[self.control_dim :]
         grip_delta = self.grip_step * np.sign(grip_action)
         # updated in place per substep; robosuite's first step broadcasts its 1-element start
         grip = np.array(np.broadcast_to(self.gripper.current_action, self.grip_step.shape), dtype=np.float64)
         sample_at = advance_timers(env._observables, self.n_substeps, env.model_timestep, self.read)
-        extra = EXTRA_SOLVES[self.path]
-        obs = {}
+        # robosuite's controller skips its update at a step's first substep when its flag says the
+        # last update is current: then it keeps what it read last (after a reset, from before the
+        # init state was set), and so does this one; every later substep updates
+        update = bool(self.ctrl.new_update)
+        substeps = self._compiled_substeps if self.compiled_loop_allowed() else self._python_substeps
+        obs, torques = substeps(arm_action, grip, grip_delta, sample_at, update)
+        self.robot.torques = torques
+        self.gripper.current_action = grip
+        self._sync_controller()
+        env.cur_time += env.control_timestep
+        env._post_process()
+        self.success = bool(env._check_success())
+        env.done = (env.timestep >= env.horizon) and not env.ignore_done
+        return obs
+
+    def compiled_loop_allowed(self) -> bool:
+        """Whether this step's substeps run compiled: asked for, linked, and room in the arena. A
+        MuJoCo error in the compiled loop would end the process instead of raising, and the one a
+        step can hit is an exhausted arena (LIBERO's scenes peak below 1% of theirs); past half
+        full, the Python loop, whose errors raise and are recorded with the episode, takes over."""
+        return (self.compiled and self._kernel_linked
+                and 2 * (self.d.maxuse_arena + self.d.maxuse_stack) < self.m.narena)
+
+    def _compiled_substeps(self, arm_action, grip, grip_delta, sample_at, update) -> tuple[dict, np.ndarray]:
+        kernel, m, d, extra, reading = self._kernel, self._m_address, self._d_address, self._extra, self._reading
+        kernel.begin(m, d, update, extra, *reading)
+        self._set_goal(arm_action)
+        applied = np.empty(len(self.arm_actuators))
+        law = (self._qfrc_bias, self._goal_pos, self._goal_ori, self._kp, self._kd, self._initial_joint,
+               self.torque_low, self.torque_high, self._ctrl, self.arm_actuators, grip, grip_delta,
+               self.grip_bias, self.grip_weight, self.grip_actuators, applied)
+        obs, first, begun = {}, 0, True
+        for sample_substep, names in sample_at:
+            kernel.substeps(m, d, first, sample_substep + 1, begun, extra, *reading, *law)
+            obs.update(self._sample(names))
+            first, begun = sample_substep + 1, False
+        kernel.substeps(m, d, first, self.n_substeps, begun, extra, *reading, *law)
+        return obs, applied
+
+    def _python_substeps(self, arm_action, grip, grip_delta, sample_at, update) -> tuple[dict, np.ndarray]:
+        """The compiled loop's substeps through the Python bindings: the same calls, in order."""
+        mj, m, d = self._mj, self.m, self.d
+        sample_at, obs = dict(sample_at), {}
         for i in range(self.n_substeps):
             mj.mj_step1(m, d)
-            # robosuite's forward pass before the controller, then the controller's own update,
-            # which robosuite skips when its flag says the last update is current: then the
-            # controller keeps what it read last (after a reset, from before the init state was
-            # set), and so does this one
-            update = i > 0 or ctrl.new_update
-            for _ in range(min(extra, 1 + update)):
+            update_now = i > 0 or update
+            for _ in range(min(self._extra, 1 + update_now)):
                 mj.mj_forwardSkip(m, d, self._vel_stage, 1)  # sensors: step2 recomputes them
-            if update:
+            if update_now:
                 mj.mj_jacSite(m, d, self._jacp, self._jacr, self.site)
                 mj.mj_fullM(m, self._full_mass, d.qM)
                 self._read_state(self._site_xpos, self._site_xmat, self._qpos, self._qvel, self._jacp, self._jacr,
@@ -152,17 +201,9 @@ class FastStepper:
                                     self.torque_low, self.torque_high, self._ctrl, self.arm_actuators,
                                     grip, grip_delta, self.grip_bias, self.grip_weight, self.grip_actuators)
             mj.mj_step2(m, d)
-            for group_substep, names in sample_at:
-                if group_substep == i:
-                    obs.update(self._sample(names))
-        self.robot.torques = torques
-        self.gripper.current_action = grip
-        self._sync_controller()
-        env.cur_time += env.control_timestep
-        env._post_process()
-        self.success = bool(env._check_success())
-        env.done = (env.timestep >= env.horizon) and not env.ignore_done
-        return obs
+            if i in sample_at:
+                obs.update(self._sample(sample_at[i]))
+        return obs, torques
 
     def _set_goal(self, arm_action) -> None:
         """robosuite's own ``set_goal``, on the kinematics its update would have left."""

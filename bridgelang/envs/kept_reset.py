@@ -9,7 +9,7 @@ state then overwrites the simulator state.
 
 ``kept`` keeps the compiled model of the env's first hard reset and, at every later reset,
 puts back every field the episode may have changed (``KeptModel``: a copy of the freshly
-compiled model's arrays and options, restored in place), and the one piece of Python state a
+compiled model's arrays and options, restored in place; the compiled assets excepted, below), and the one piece of Python state a
 rebuild renews that an episode changes (the gripper model's running action, which robosuite's
 grippers integrate step by step), resets the simulator's data as a fresh
 one is made (``mj_resetData``, then ``mj_forward`` as ``_initialize_sim`` does), and runs the
@@ -18,6 +18,12 @@ global random draws are the same, since ``_load_model`` draws none (a test check
 after it), so the seeded placement is the same. Whether the episode is then identical to one
 after LIBERO's full reset is measured, not assumed: the determinism tests compare the two on
 every task.
+
+The compiled assets (textures, mesh geometry and the meshes' bounding-volume trees:
+``ASSET_ARRAYS``) are neither copied nor restored: they are ~220 MB of a LIBERO model, 96% of its
+arrays, copying them was ~20 ms of every reset, and nothing in robosuite, LIBERO or this project
+writes them after compiling (LIBERO's visual changes write colours and poses, which are restored).
+``tests/test_determinism.py`` plays episodes and finds them as compiled.
 """
 
 from __future__ import annotations
@@ -33,6 +39,8 @@ DEFAULT_RESET = "kept"
 # path out, so a baseline recorded with either gates the other. A path that changed trajectories
 # would not be listed, and would be hashed.
 SAME_TRAJECTORIES = ("full", "kept")
+# model arrays (by name prefix) that only compiling writes: textures, meshes, their BVH trees
+ASSET_ARRAYS = ("tex_data", "mesh_", "bvh_")
 
 
 def check_reset(reset: str) -> str:
@@ -75,8 +83,8 @@ class KeptModel:
     def restore(self, model) -> None:
         if model is not self._model:
             raise RuntimeError("the kept model is not the env's model: it was rebuilt without being captured")
-        for name, value in _arrays(model):
-            value[...] = self._arrays[name]
+        for name, saved in self._arrays.items():
+            getattr(model, name)[...] = saved
         for name, saved in self._structs.items():
             _copy_struct(saved, getattr(model, name))
 
@@ -98,8 +106,9 @@ class KeptModel:
 
 
 def _arrays(model):
+    """The model's writable arrays, the compiled assets left out."""
     for name in dir(model):
-        if name.startswith("_"):
+        if name.startswith("_") or name.startswith(ASSET_ARRAYS):
             continue
         value = getattr(model, name, None)
         if isinstance(value, np.ndarray) and value.flags.writeable:

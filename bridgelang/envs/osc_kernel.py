@@ -7,12 +7,27 @@ the remaining few vector operations of ``OSC.run_controller``, ``Controller.upda
 given the same state (``tests/test_sim_paths.py`` checks that on whole trajectories). What it
 saves is the Python: a substep's controller costs about as much as MuJoCo's position stage
 when it runs as robosuite's object graph.
+
+``begin`` and ``substeps`` run a control step's substeps in one compiled loop: MuJoCo's own
+``mj_step1``, ``mj_forwardSkip``, ``mj_jacSite``, ``mj_fullM`` and ``mj_step2`` from the
+library the Python bindings load, called by symbol on the bindings' model and data, with the
+law above between the two halves. The same C functions run on the same memory in the same
+order as ``fast_step``'s Python loop, so the bits are the same; what goes is ~12 us of Python
+and binding calls a substep. One difference the caller must handle: a MuJoCo error (an
+exhausted arena) inside the loop ends the process instead of raising ``mujoco.FatalError``
+(the bindings install their error handler only around their own calls).
 """
 
 from __future__ import annotations
 
+import glob
+import os
+
+import llvmlite.binding as llvm
+import mujoco
 import numba
 import numpy as np
+from numba import types
 from robosuite.utils.control_utils import (
     nullspace_torques,
     opspace_matrices,
@@ -69,3 +84,54 @@ def torques(ee_pos, ee_ori_mat, ee_vel, joint_pos, joint_vel, j_pos, j_ori, j_fu
     for k in range(arm_actuators.shape[0]):
         ctrl[arm_actuators[k]] = out[k]
     return out
+
+
+def _mujoco_library() -> str | None:
+    found = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*")))
+    return found[0] if found else None
+
+
+MUJOCO_LIBRARY = _mujoco_library()
+if MUJOCO_LIBRARY is not None:  # the symbols the compiled loop links to, by name (so numba can cache it)
+    llvm.load_library_permanently(MUJOCO_LIBRARY)
+# pointers travel as integers (mjModel*, mjData*, mjtNum*): the same registers on x86-64 and arm64
+_mj_step1 = types.ExternalFunction("mj_step1", types.void(types.intp, types.intp))
+_mj_step2 = types.ExternalFunction("mj_step2", types.void(types.intp, types.intp))
+_mj_forward_skip = types.ExternalFunction("mj_forwardSkip", types.void(types.intp, types.intp, types.int32, types.int32))
+_mj_jac_site = types.ExternalFunction("mj_jacSite", types.void(types.intp, types.intp, types.intp, types.intp, types.int32))
+_mj_full_m = types.ExternalFunction("mj_fullM", types.void(types.intp, types.intp, types.intp))
+_VEL_STAGE = int(mujoco.mjtStage.mjSTAGE_VEL)
+
+
+@numba.njit(cache=True)
+def begin(m, d, update, extra, site, jacp, jacr, full_mass, qM, site_xpos, site_xmat, qpos, qvel, qpos_index,
+          qvel_index, ee_pos, ee_ori_mat, ee_vel, joint_pos, joint_vel, j_pos, j_ori, j_full, mass):
+    """A substep's first half: the position and velocity stages, robosuite's extra forward
+    passes (``extra`` of them, path ``exact``; one fewer when the controller does not update),
+    and the controller's reading when it updates."""
+    _mj_step1(m, d)
+    for _ in range(min(extra, 1 + update)):
+        _mj_forward_skip(m, d, _VEL_STAGE, 1)  # sensors: step2 recomputes them
+    if update:
+        _mj_jac_site(m, d, jacp.ctypes.data, jacr.ctypes.data, site)
+        _mj_full_m(m, full_mass.ctypes.data, qM.ctypes.data)
+        read_state(site_xpos, site_xmat, qpos, qvel, jacp, jacr, full_mass, qpos_index, qvel_index,
+                   ee_pos, ee_ori_mat, ee_vel, joint_pos, joint_vel, j_pos, j_ori, j_full, mass)
+
+
+@numba.njit(cache=True)
+def substeps(m, d, first, stop, begun, extra, site, jacp, jacr, full_mass, qM, site_xpos, site_xmat, qpos, qvel,
+             qpos_index, qvel_index, ee_pos, ee_ori_mat, ee_vel, joint_pos, joint_vel, j_pos, j_ori, j_full, mass,
+             qfrc_bias, goal_pos, goal_ori, kp, kd, initial_joint, low, high, ctrl, arm_actuators,
+             grip, grip_delta, grip_bias, grip_weight, grip_actuators, applied):
+    """Substeps ``first`` to ``stop - 1`` (``first``'s first half already run when ``begun``):
+    every later substep updates the controller, as robosuite's do; the last torques go to
+    ``applied``."""
+    for i in range(first, stop):
+        if i > first or not begun:
+            begin(m, d, True, extra, site, jacp, jacr, full_mass, qM, site_xpos, site_xmat, qpos, qvel, qpos_index,
+                  qvel_index, ee_pos, ee_ori_mat, ee_vel, joint_pos, joint_vel, j_pos, j_ori, j_full, mass)
+        applied[:] = torques(ee_pos, ee_ori_mat, ee_vel, joint_pos, joint_vel, j_pos, j_ori, j_full, mass, qfrc_bias,
+                             qvel_index, goal_pos, goal_ori, kp, kd, initial_joint, low, high, ctrl, arm_actuators,
+                             grip, grip_delta, grip_bias, grip_weight, grip_actuators)
+        _mj_step2(m, d)
