@@ -230,3 +230,42 @@ def test_the_fast_path_drifts_from_stock_within_the_stated_bounds(replays):
     assert drift.max() > 0, "fast gave stock's exact states: is it stepping through robosuite?"
     assert drift.max() <= EPISODE_QPOS_BOUND, f"drift {drift.max():.3g} at step {np.argmax(drift)}"
     assert fast["success"] == stock["success"]
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("suite, task_id", [("libero_spatial", 0), ("libero_object", 0)])
+def test_the_vectorised_contact_check_answers_as_robosuite_s(suite, task_id):
+    """``envs.contacts`` against robosuite's own ``check_contact`` on the states of a scripted
+    episode: every pair of the scene's models (objects, fixtures, the gripper), a model against
+    any geom, a geom name and a list of names."""
+    from bridgelang.core.case import Case
+    from bridgelang.envs.libero_env import LiberoEnv
+    from bridgelang.envs.protocol import get_protocol
+    from bridgelang.envs.suites import get_task
+    from bridgelang.policies.scripted.policy import ScriptedPolicy
+    from bridgelang.runner.rollout import reset_and_settle
+
+    task, protocol, case = get_task(suite, task_id), get_protocol("openvla"), Case(suite, task_id, 0, 7, "none")
+    policy, answers = ScriptedPolicy(), []
+    with LiberoEnv(task, cameras=False, sim="fast") as env:
+        reset_and_settle(env, 0, case.scene_seed, protocol)
+        policy.reset(task.language, case.scene_seed)
+        inner = env._env.env
+        assert inner.__dict__.get("check_contact") is not None  # the fast stepper bound its own
+        robosuite_s = type(inner).check_contact
+        models = [*inner.objects_dict.values(), *inner.fixtures_dict.values(), inner.robots[0].gripper]
+        for t in range(protocol.max_steps_for(suite)):
+            env.step(policy.act(env.observation(task.language, privileged=True)))
+            if t % 4:
+                continue
+            geoms = models[0].contact_geoms
+            queries = [(a, b) for a in models for b in models if a is not b] + [(a, None) for a in models]
+            queries += [(geoms[0], models[1]), (geoms, None), (list(geoms) + ["no_such_geom"], models[-1])]
+            for a, b in queries:
+                ours, theirs = inner.check_contact(a, b), robosuite_s(inner, a, b)
+                assert ours is theirs, (t, a, b)
+                answers.append(theirs)
+            if env.success():
+                break
+    assert env.success()
+    assert any(answers) and not all(answers)  # the episode asked questions with both answers

@@ -27,7 +27,8 @@ This stepper keeps the physics and the controller law and removes the repetition
   and only the values this project reads (eef pose, fingers, camera images) are computed, at the
   substep robosuite would have computed them.
 - The success check runs once per step instead of three times; it reads the simulator, never
-  an observable.
+  an observable. The contact test its predicates ask robosuite is ``envs.contacts``'s, the same
+  answers over the contact arrays at once.
 - A step's substeps run in one compiled loop (``osc_kernel.begin``/``substeps``: MuJoCo's C
   functions and the law, no Python between substeps) and stop only where an observable is
   sampled. ``compiled=False``, or an arena past half full, runs the same calls through the
@@ -67,6 +68,7 @@ class FastStepper:
         from robosuite.controllers.osc import OperationalSpaceController
 
         from bridgelang.envs import osc_kernel
+        from bridgelang.envs.contacts import contact_check
 
         self._mj = mujoco
         self._read_state, self._torques = osc_kernel.read_state, osc_kernel.torques
@@ -83,6 +85,7 @@ class FastStepper:
         if m.opt.integrator != mujoco.mjtIntegrator.mjINT_EULER:
             raise UnsupportedEnv(f"mj_step1/mj_step2 equal mj_step only for Euler here, model uses {m.opt.integrator}")
         self.robot, self.ctrl, self.gripper = robot, ctrl, robot.gripper
+        env.check_contact = contact_check(env)  # what LIBERO's goal predicates ask, vectorised (envs.contacts)
         self.m, self.d = m, env.sim.data._data
         d = self.d
         self.n_substeps = int(env.control_timestep / env.model_timestep)
@@ -136,7 +139,8 @@ class FastStepper:
         arm_action, grip_action = action[: self.control_dim], action[self.control_dim :]
         grip_delta = self.grip_step * np.sign(grip_action)
         # updated in place per substep; robosuite's first step broadcasts its 1-element start
-        grip = np.array(np.broadcast_to(self.gripper.current_action, self.grip_step.shape), dtype=np.float64)
+        grip = np.empty(self.grip_step.shape)
+        grip[...] = self.gripper.current_action
         sample_at = advance_timers(env._observables, self.n_substeps, env.model_timestep, self.read)
         # robosuite's controller skips its update at a step's first substep when its flag says the
         # last update is current: then it keeps what it read last (after a reset, from before the
