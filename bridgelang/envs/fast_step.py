@@ -39,6 +39,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from bridgelang.envs.contacts import contact_check
+
 # robosuite's two forward passes before the controller, replayed from the velocity stage
 EXTRA_SOLVES = {"fast": 0, "exact": 2}
 READ_OBSERVABLES = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
@@ -68,7 +70,6 @@ class FastStepper:
         from robosuite.controllers.osc import OperationalSpaceController
 
         from bridgelang.envs import osc_kernel
-        from bridgelang.envs.contacts import contact_check
 
         self._mj = mujoco
         self._read_state, self._torques = osc_kernel.read_state, osc_kernel.torques
