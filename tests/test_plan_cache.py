@@ -69,6 +69,48 @@ def test_a_corrupt_store_is_named_and_left_alone(tmp_path):
     assert path.read_bytes().startswith(b"this is not a database")
 
 
+def test_workers_opening_a_new_store_together_all_open_it(tmp_path):
+    """xdist workers open the bench's store at once: switching a new file to WAL can fail at once
+    with "database is locked" (a fresh clone's `make bench` lost 88 of 100 episodes to it)."""
+    import threading
+
+    failures = []
+
+    def open_store(path):
+        try:
+            PlanCache(StubPlanner(), path).close()
+        except PlanCacheError as exc:
+            failures.append(str(exc))
+
+    for trial in range(60):  # unretried, about 2 opens in 120 failed here
+        path = tmp_path / f"plans-{trial}.sqlite"
+        threads = [threading.Thread(target=open_store, args=(path,)) for _ in range(4)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join(60)
+    assert failures == []
+
+
+def test_a_store_locked_past_the_wait_is_named(tmp_path, monkeypatch):
+    import sqlite3
+
+    from bridgelang.planners import cache as cache_module
+
+    path = tmp_path / "plans.sqlite"
+    holder = sqlite3.connect(path, isolation_level=None)
+    holder.execute("CREATE TABLE x (y)")
+    holder.execute("BEGIN EXCLUSIVE")  # another process holding the file
+    monkeypatch.setattr(cache_module, "OPEN_TIMEOUT_S", 0.3)
+    try:
+        with pytest.raises(PlanCacheError, match=r"plans.sqlite is not a usable plan cache \(database is locked\)"):
+            PlanCache(StubPlanner(), path)
+    finally:
+        holder.execute("ROLLBACK")
+        holder.close()
+    PlanCache(StubPlanner(), path).close()  # released: it opens
+
+
 def _write(path, start):
     cache = PlanCache(StubPlanner(), path)
     for i in range(start, start + 25):

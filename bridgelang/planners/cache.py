@@ -19,6 +19,7 @@ from bridgelang.planners.result import PlanResult, error_result, image_hash, res
 SCHEMA = """CREATE TABLE IF NOT EXISTS plans (
     key TEXT PRIMARY KEY, planner_id TEXT, config_hash TEXT, task TEXT, image_hash TEXT,
     raw TEXT, status TEXT, error TEXT, latency_s REAL, created_at TEXT, generation TEXT)"""
+OPEN_TIMEOUT_S = 30.0
 COLUMNS = "key, planner_id, config_hash, task, image_hash, raw, status, error, latency_s, created_at, generation"
 
 
@@ -46,8 +47,23 @@ class PlanCache:
 
     def _open(self) -> sqlite3.Connection:
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        deadline = time.monotonic() + OPEN_TIMEOUT_S
+        while True:
+            try:
+                return self._connect()
+            except sqlite3.OperationalError as exc:
+                # workers opening a new store together: switching it to WAL can fail at once with
+                # "locked" (SQLite's busy wait does not cover that lock); the first switch sticks
+                if "locked" in str(exc) and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                    continue
+                raise self._unusable(exc) from exc
+            except sqlite3.DatabaseError as exc:
+                raise self._unusable(exc) from exc
+
+    def _connect(self) -> sqlite3.Connection:
+        db = sqlite3.connect(self.path, timeout=OPEN_TIMEOUT_S)
         try:
-            db = sqlite3.connect(self.path, timeout=30.0)
             db.execute("PRAGMA journal_mode=WAL")
             db.execute(SCHEMA)
             db.execute("SELECT key, raw, status FROM plans LIMIT 1").fetchall()
@@ -56,11 +72,13 @@ class PlanCache:
                 with db:
                     db.execute("ALTER TABLE plans ADD COLUMN generation TEXT")
             return db
-        except sqlite3.DatabaseError as exc:
-            raise PlanCacheError(
-                f"{self.path} is not a usable plan cache ({exc}); it was left untouched: "
-                "move it away or delete it to start a new cache"
-            ) from exc
+        except BaseException:
+            db.close()
+            raise
+
+    def _unusable(self, exc: Exception) -> PlanCacheError:
+        return PlanCacheError(f"{self.path} is not a usable plan cache ({exc}); it was left untouched: "
+                              "move it away or delete it to start a new cache")
 
     @property
     def planner_id(self) -> str:
