@@ -11,8 +11,8 @@ kept reset's saving is what a bench run sees: a task's first episode hard-resets
 the next ones reset it. A case's time is the whole ``BenchSession.play``: the reset, the settle
 and every step; building the task's env (robosuite's constructor, once per task and arm, before
 the first episode) is timed apart and printed, with the speed-up it leaves. Camera-on episodes
-(the protocol's two 256-px views rendered every step, as a VLA policy is served them) are played on ``--camera-cases`` cases with the full and the kept
-reset, and with the kept reset and ``flat`` shading (``envs.shading``: no reflections or shadows,
+(the protocol's two 256-px views rendered every step, as a VLA policy is served them) are
+played on ``--camera-cases`` cases with the full and the kept reset, and with the kept reset and ``flat`` shading (``envs.shading``: no reflections or shadows,
 labelled, not the protocol's frames; its speed-up over the camera-on kept reset is printed, and
 its trajectories must equal the protocol's, since the scripted policy reads no image).
 Workers are processes pinned to a core each, one thread.
@@ -127,7 +127,8 @@ def summarise(rows: list[dict]) -> dict:
     cam_full, cam_kept = total.get(_name("fast", "full", True)), total.get(_name("fast", "kept", True))
     cam_flat = total.get(_name("fast", "kept", True, "flat"))
     with_builds = {arm: total[arm] + built[arm] for arm in total}
-    stock_built, kept_built = with_builds.get(_name("stock", "full", False)), with_builds.get(_name("fast", "kept", False))
+    stock_built = with_builds.get(_name("stock", "full", False))
+    kept_built = with_builds.get(_name("fast", "kept", False))
     return {"seconds": total, "build_seconds": built, "identical": identical, "compared": len(pairs),
             "episode_speedup": stock / kept if stock and kept else None,
             "with_builds_speedup": stock_built / kept_built if stock_built and kept_built else None,

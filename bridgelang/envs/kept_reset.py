@@ -9,10 +9,10 @@ state then overwrites the simulator state.
 
 ``kept`` keeps the compiled model of the env's first hard reset and, at every later reset,
 puts back every field the episode may have changed (``KeptModel``: a copy of the freshly
-compiled model's arrays and options, restored in place; the compiled assets excepted, below), and the one piece of Python state a
-rebuild renews that an episode changes (the gripper model's running action, which robosuite's
-grippers integrate step by step), resets the simulator's data as a fresh
-one is made (``mj_resetData``, then ``mj_forward`` as ``_initialize_sim`` does), and runs the
+compiled model's arrays and options, restored in place; the compiled assets excepted, below),
+and the one piece of Python state a rebuild renews that an episode changes (the gripper model's
+running action, which robosuite's grippers integrate step by step), resets the simulator's data
+as a fresh one is made (``mj_resetData``, then ``mj_forward`` as ``_initialize_sim`` does), and runs the
 same ``_reset_internal`` and observation steps robosuite's reset runs after a rebuild. The
 global random draws are the same, since ``_load_model`` draws none (a test checks the generators
 after it), so the seeded placement is the same. Whether the episode is then identical to one

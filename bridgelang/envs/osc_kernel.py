@@ -97,8 +97,10 @@ if MUJOCO_LIBRARY is not None:  # the symbols the compiled loop links to, by nam
 # pointers travel as integers (mjModel*, mjData*, mjtNum*): the same registers on x86-64 and arm64
 _mj_step1 = types.ExternalFunction("mj_step1", types.void(types.intp, types.intp))
 _mj_step2 = types.ExternalFunction("mj_step2", types.void(types.intp, types.intp))
-_mj_forward_skip = types.ExternalFunction("mj_forwardSkip", types.void(types.intp, types.intp, types.int32, types.int32))
-_mj_jac_site = types.ExternalFunction("mj_jacSite", types.void(types.intp, types.intp, types.intp, types.intp, types.int32))
+_mj_forward_skip = types.ExternalFunction("mj_forwardSkip",
+                                          types.void(types.intp, types.intp, types.int32, types.int32))
+_mj_jac_site = types.ExternalFunction("mj_jacSite",
+                                      types.void(types.intp, types.intp, types.intp, types.intp, types.int32))
 _mj_full_m = types.ExternalFunction("mj_fullM", types.void(types.intp, types.intp, types.intp))
 _VEL_STAGE = int(mujoco.mjtStage.mjSTAGE_VEL)
 
