@@ -30,6 +30,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--suites", default=MAIN)
     p.add_argument("--scenes", type=int, default=20, help="sampled scenes per task (default 20)")
     p.add_argument("--demo-seed", type=int, default=0, help="seeds the sampled scenes and the switch steps (default 0)")
+    p.add_argument("--while-holding", action="store_true",
+                   help="switch at the random step even when the hand holds an object (the expert carries on with it)")
     p.add_argument("--workers", type=int, default=2, help="processes, one pinned core each (default 2)")
     sim_arg(p)
     p = add(sub, "train-policy", "train the learned-state policy (collecting its demonstrations first if --data holds "
@@ -110,14 +112,14 @@ def run_collect_demos(args) -> int:
 def run_collect_recovery(args) -> int:
     suites = [check_suite(s) for s in suites_list(args.suites)]
     cfg = RecoveryConfig(checkpoint=args.checkpoint, scenes=args.scenes, seed=args.demo_seed, replan=args.replan,
-                         sim=args.sim)
+                         while_holding=args.while_holding, sim=args.sim)
     print(f"recovery demonstrations: {len(suites)} suites x {cfg.scenes} sampled scenes a task; the learned-state "
           f"policy ({cfg.checkpoint or 'the shipped checkpoint'}) plays, the scripted reference policy takes over "
           f"and is recorded; {args.workers} workers -> {args.out}", flush=True)
 
     def progress(suite, task_id, c):
         print(f"  {suite}-t{task_id:02d}: kept {c.kept}/{c.played} (switched at a missed grasp "
-              f"{c.switched_missed_grasp}, at random {c.switched_random}; no switch: learner succeeded "
+              f"{c.switched_missed_grasp}, at random {c.switched_random}, holding {c.switched_holding}; no switch: learner succeeded "
               f"{c.learner_succeeded}, let go {c.learner_let_go}, none {c.no_switch}; expert failed "
               f"{c.failed}, refused {c.refused}, errors {c.errors}), {c.frames} frames, {c.seconds:.0f} s"
               + (f"; first error: {c.first_error}" if c.first_error else ""), flush=True)
@@ -125,7 +127,7 @@ def run_collect_recovery(args) -> int:
     summary = collect_recovery(Path(args.out), suites, cfg, workers=args.workers, progress=progress)
     t = summary.totals
     print(f"recovery: kept {t.kept}/{t.played} scenes ({t.frames} frames; switched {t.switched_missed_grasp} "
-          f"at a missed grasp, {t.switched_random} at random; learner succeeded first {t.learner_succeeded}, "
+          f"at a missed grasp, {t.switched_random} at random, {t.switched_holding} holding; learner succeeded first {t.learner_succeeded}, "
           f"let go first {t.learner_let_go}) in {summary.seconds:.0f} s", flush=True)
     return 0
 

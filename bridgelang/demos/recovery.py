@@ -13,7 +13,10 @@ first of
 
 - a *missed grasp*: the learner has held the gripper closed ``CLOSE_STEPS + 5`` steps and the
   fingers are shut on nothing (``gripper_gap() < MIN_HELD_GAP``);
-- a random step in ``[earliest, latest_fraction * step limit)``, once the hand is empty.
+- a random step in ``[earliest, latest_fraction * step limit)``, once the hand is empty; with
+  ``while_holding``, at that step whatever the hand holds: the expert starts from the held object
+  (its fingers taken as closed on it), which is where a learner that grasped and then stalls
+  (the book held to the step limit) needs a way on.
 
 The expert resumes (``ScriptedPolicy(resume=True)``): a step whose object already rests where
 it goes is skipped, so after the learner has put one object away the expert goes on to the
@@ -59,6 +62,7 @@ class RecoveryConfig:
     earliest: int = 20  # the random switch step falls in [earliest, latest_fraction * step limit)
     latest_fraction: float = 0.6
     resume: bool = True  # the expert skips steps already done; else no switch after a let-go
+    while_holding: bool = False  # the random switch also when the hand holds an object
     protocol: str = "openvla"
     sim: str = DEFAULT_SIM
 
@@ -67,6 +71,7 @@ class RecoveryConfig:
 class RecoveryCounts(SceneCounts):
     switched_missed_grasp: int = 0  # control passed at a missed grasp
     switched_random: int = 0  # ... at the random step
+    switched_holding: int = 0  # ... at the random step, an object in the hand (while_holding)
     learner_succeeded: int = 0  # no switch: the learner finished the task first
     learner_let_go: int = 0  # no switch: the learner put an object down first (without resume)
     no_switch: int = 0  # no switch and no success within the step limit
@@ -75,9 +80,10 @@ class RecoveryCounts(SceneCounts):
 class SwitchRule:
     """When control passes from the learner to the expert (see the module's docstring)."""
 
-    def __init__(self, random_step: int, after_let_go: bool = False):
+    def __init__(self, random_step: int, after_let_go: bool = False, while_holding: bool = False):
         self.random_step = random_step
         self.after_let_go = after_let_go
+        self.while_holding = while_holding
         self.closed_for = 0
         self.held = False
         self.let_go = False
@@ -99,6 +105,8 @@ class SwitchRule:
             return "missed_grasp"
         if step >= self.random_step and not holding:
             return "random"
+        if step >= self.random_step and self.while_holding:
+            return "holding"
         return None
 
 
@@ -111,7 +119,7 @@ def recover_task(suite: str, task_id: int, cfg: RecoveryConfig) -> tuple[list[Ep
         limit = protocol.max_steps_for(suite)
         rng = np.random.default_rng(seed)
         rule = SwitchRule(int(rng.integers(cfg.earliest, max(cfg.earliest + 1, int(cfg.latest_fraction * limit)))),
-                          after_let_go=cfg.resume)
+                          after_let_go=cfg.resume, while_holding=cfg.while_holding)
         reason = None
 
         def takeover(env, step, action):
@@ -131,6 +139,8 @@ def recover_task(suite: str, task_id: int, cfg: RecoveryConfig) -> tuple[list[Ep
                      extra={"source": "recovery", "switch_step": learned.steps, "switch_reason": reason})
         expert = ScriptedPolicy(resume=cfg.resume)
         expert.reset(task.language, seed, suite=suite)
+        if reason == "holding":
+            expert.take_over_holding()
 
         def record(obs, action):
             ep.add(state_features(env.scene), token_features(env.scene, layout), action, action)

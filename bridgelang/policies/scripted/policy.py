@@ -85,6 +85,12 @@ class ScriptedPolicy:
         self._hand, self._memory, self._grip = sk.Hand(), {"last": None, "target": None}, m.OPEN
         self._next = None
 
+    def take_over_holding(self) -> None:
+        """Start, after ``reset``, from a hand another controller closed on an object: the first
+        program takes the object the fingers touch as held (``_carry_over``), and, resuming, a
+        pick of that object is skipped instead of letting it go to grasp it again."""
+        self._grip = m.CLOSE
+
     def set_instruction(self, instruction: str) -> None:
         """A new instruction mid-episode: run once the skill in progress ends, from the hand's
         state (``_carry_over``); what the earlier one resolved "it" to is kept."""
@@ -154,9 +160,14 @@ class ScriptedPolicy:
             memory["last"] = name
             if self.resume and _placed_by_next_step(scene, name, memory["later"]):
                 return  # its place step will find it there too
+            if self.resume and hand.held == name:
+                return  # taken over holding it
             yield from sk.pick(scene, hand, name)
         elif skill.verb == "place":
-            for name in _objects(scene, skill, hand, memory):
+            names = _objects(scene, skill, hand, memory)
+            if self.resume:  # taken over holding one of them: that one first
+                names = sorted(names, key=lambda n: n != hand.held)
+            for name in names:
                 target_phrase = memory["target"] if skill.target == "it" else skill.target
                 target = resolve_place(scene, skill.relation, target_phrase or "")
                 memory["target"], memory["last"] = target_phrase, name
