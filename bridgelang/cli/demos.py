@@ -32,6 +32,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--demo-seed", type=int, default=0, help="seeds the sampled scenes and the switch steps (default 0)")
     p.add_argument("--while-holding", action="store_true",
                    help="switch at the random step even when the hand holds an object (the expert carries on with it)")
+    p.add_argument("--extra-steps", type=int, default=0,
+                   help="steps the expert may take past the step limit to finish (default 0)")
     p.add_argument("--workers", type=int, default=2, help="processes, one pinned core each (default 2)")
     sim_arg(p)
     p = add(sub, "train-policy", "train the learned-state policy (collecting its demonstrations first if --data holds "
@@ -112,7 +114,7 @@ def run_collect_demos(args) -> int:
 def run_collect_recovery(args) -> int:
     suites = [check_suite(s) for s in suites_list(args.suites)]
     cfg = RecoveryConfig(checkpoint=args.checkpoint, scenes=args.scenes, seed=args.demo_seed, replan=args.replan,
-                         while_holding=args.while_holding, sim=args.sim)
+                         while_holding=args.while_holding, extra_steps=args.extra_steps, sim=args.sim)
     print(f"recovery demonstrations: {len(suites)} suites x {cfg.scenes} sampled scenes a task; the learned-state "
           f"policy ({cfg.checkpoint or 'the shipped checkpoint'}) plays, the scripted reference policy takes over "
           f"and is recorded; {args.workers} workers -> {args.out}", flush=True)

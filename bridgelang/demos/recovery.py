@@ -25,7 +25,9 @@ task's next step). With ``resume=False`` control never passes once the learner h
 an object it held. A scene where the learner succeeds (or, without resume, lets go) before any
 switch yields nothing; both are counted.
 Only the expert's segment is recorded (the learner's states carry no expert label), and it is
-kept only if the expert then completes the task within the step limit.
+kept only if the expert then completes the task within the step limit (plus ``extra_steps``: a
+takeover late in a long task, libero_goal t03's drawer then bowl, otherwise fails for time, not
+for want of a way on; the step limit is the evaluation's rule, not the label's).
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ class RecoveryConfig:
     latest_fraction: float = 0.6
     resume: bool = True  # the expert skips steps already done; else no switch after a let-go
     while_holding: bool = False  # the random switch also when the hand holds an object
+    extra_steps: int = 0  # the expert may finish this many steps past the step limit
     protocol: str = "openvla"
     sim: str = DEFAULT_SIM
 
@@ -146,7 +149,8 @@ def recover_task(suite: str, task_id: int, cfg: RecoveryConfig) -> tuple[list[Ep
             ep.add(state_features(env.scene), token_features(env.scene, layout), action, action)
             return action
 
-        played = play_steps(env, expert, task.language, limit - learned.steps, privileged=True, before_step=record)
+        played = play_steps(env, expert, task.language, limit + cfg.extra_steps - learned.steps, privileged=True,
+                            before_step=record)
         return ep if played.success else None
 
     seeds = [recovery_seed(suite, task_id, k, cfg.seed) for k in range(cfg.scenes)]
