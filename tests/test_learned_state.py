@@ -249,6 +249,24 @@ def test_the_recovery_checkpoint_is_a_fine_tune_of_the_shipped_one_on_its_own_re
     assert meta["data"]["episodes"] == base["totals"]["kept"] + recovery["totals"]["kept"]
 
 
+def test_the_recovery2_checkpoint_is_a_second_round_on_the_recovery_checkpoints_own_states():
+    """Provenance, read from the files: the second round started from the recovery checkpoint's
+    weights, every one of its recovery sets was played by that learner (with takeovers while
+    holding in two), and its demonstrations are the default collection's, none an evaluation init state."""
+    from bridgelang.policies.learned.checkpoint import DEFAULT, NAMED, sha256
+
+    meta = json.loads((NAMED["recovery2"] / "checkpoint.json").read_text())
+    first = sha256(NAMED["recovery"] / "model.pt")
+    assert meta["init"]["weights_sha256"] == first != meta["weights_sha256"]
+    base, *rounds = (s["collection"] for s in meta["data"]["sets"])
+    shipped = json.loads((DEFAULT / "checkpoint.json").read_text())["collection"]
+    assert base["config"] == shipped["config"] and base["totals"]["kept"] == shipped["totals"]["kept"]
+    assert len(rounds) == 3 and all(r["learner_weights_sha256"] == first for r in rounds)
+    assert [r["config"].get("while_holding", False) for r in rounds] == [False, True, True]
+    assert len({r["config"]["seed"] for r in rounds}) == 3  # each its own sampled scenes
+    assert all(s["totals"]["equal_to_eval_state"] == 0 for s in (base, *rounds))
+    assert meta["data"]["episodes"] == sum(s["totals"]["kept"] for s in (base, *rounds))
+
 def test_the_plan_trained_checkpoint_is_the_positive_control_trained_from_scratch_on_the_default_collection():
     """Provenance, read from the files: the positive control was trained with the paraphrase-plan
     instructions (never LIBERO's own sentences), from no initial weights, on the same scenes as the
