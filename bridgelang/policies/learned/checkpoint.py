@@ -15,6 +15,7 @@ DEFAULT = Path(__file__).resolve().parent / "checkpoint"
 # the shipped checkpoints by name (``--policy-option checkpoint=recovery``); any other value is a path
 NAMED = {"shipped": DEFAULT, "recovery": DEFAULT.parent / "checkpoint-recovery",
          "recovery2": DEFAULT.parent / "checkpoint-recovery2",  # a second DAgger round, on ``recovery``'s states
+         "recovery3": DEFAULT.parent / "checkpoint-recovery3",  # a third, on ``recovery2``'s
          # the positive controls of the language instrument (docs/learned-state.md)
          "token-reader": DEFAULT.parent / "checkpoint-token-reader", "plan-trained": DEFAULT.parent / "checkpoint-plan-trained",
          "subgoal-segments": DEFAULT.parent / "checkpoint-subgoal-segments",
