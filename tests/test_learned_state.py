@@ -267,6 +267,25 @@ def test_the_recovery2_checkpoint_is_a_second_round_on_the_recovery_checkpoints_
     assert all(s["totals"]["equal_to_eval_state"] == 0 for s in (base, *rounds))
     assert meta["data"]["episodes"] == sum(s["totals"]["kept"] for s in (base, *rounds))
 
+
+def test_the_recovery3_checkpoint_is_a_third_round_on_the_recovery2_checkpoints_own_states():
+    """Provenance, read from the files: the third round started from recovery2's weights, on every
+    set recovery2 was trained on plus two recovery sets recovery2 itself played."""
+    from bridgelang.policies.learned.checkpoint import NAMED, sha256
+
+    meta = json.loads((NAMED["recovery3"] / "checkpoint.json").read_text())
+    before = json.loads((NAMED["recovery2"] / "checkpoint.json").read_text())
+    second = sha256(NAMED["recovery2"] / "model.pt")
+    assert meta["init"]["weights_sha256"] == second != meta["weights_sha256"]
+    sets = [s["collection"] for s in meta["data"]["sets"]]
+    assert sets[:4] == [s["collection"] for s in before["data"]["sets"]]
+    new = sets[4:]
+    assert len(new) == 2 and all(r["learner_weights_sha256"] == second for r in new)
+    assert all(r["config"]["extra_steps"] > 0 for r in new) and [r["config"]["while_holding"] for r in new] == [True, False]
+    assert len({r["config"]["seed"] for r in sets[1:]}) == 5  # every recovery set its own sampled scenes
+    assert all(s["totals"]["equal_to_eval_state"] == 0 for s in sets)
+    assert meta["data"]["episodes"] == sum(s["totals"]["kept"] for s in sets)
+
 def test_the_plan_trained_checkpoint_is_the_positive_control_trained_from_scratch_on_the_default_collection():
     """Provenance, read from the files: the positive control was trained with the paraphrase-plan
     instructions (never LIBERO's own sentences), from no initial weights, on the same scenes as the
