@@ -239,15 +239,16 @@ def test_the_informational_gate_writes_no_missing_baseline(tmp_path):
     assert any("no baseline of this configuration" in n for n in result.notes)
 
 
-def test_the_recovery_checkpoints_four_suite_table_counts_the_recorded_baselines_episodes():
+@pytest.mark.parametrize("checkpoint, config_hash", [("recovery", "3ad2c2f271ea"), ("recovery3", "63c84a61f769")])
+def test_a_checkpoints_four_suite_table_counts_the_recorded_baselines_episodes(checkpoint, config_hash):
     """The committed table and the recorded baseline of the same 2,000 episodes must agree, task by
     task: a table regenerated from other runs, or a baseline updated without its table, fails here."""
     root = Path(__file__).resolve().parents[1] / "baselines"
-    table = json.loads((root / "learned-state-recovery-none-4suites-i00-49.json").read_text())
+    table = json.loads((root / f"learned-state-{checkpoint}-none-4suites-i00-49.json").read_text())
     counted: dict = {}
-    for path in sorted((root / "recorded").glob("learned-state__scene__none__*__3ad2c2f271ea.json")):
+    for path in sorted((root / "recorded").glob(f"learned-state__scene__none__*__{config_hash}.json")):
         doc = bl.read_baseline(path)
-        assert doc["config"]["policy_options"] == {"checkpoint": "recovery"}, path.name
+        assert doc["config"]["policy_options"].get("checkpoint") == checkpoint, path.name
         for e in doc["episodes"]:
             key = (doc["config"]["suite"], e["task_id"])
             wins, trials = counted.get(key, (0, 0))
