@@ -57,8 +57,8 @@ def test_the_expert_taking_over_a_held_object_carries_it_on_instead_of_letting_g
     task = get_task("libero_object", 0)
     can = "alphabet_soup_1"
     first_actions = {}
-    for told in (True, False):
-        with LiberoEnv(task, cameras=False) as env:
+    with LiberoEnv(task, cameras=False) as env:
+        for told in (True, False):
             env.reset(0, 0)
             start_z = env.scene.pos(can)[2]
 

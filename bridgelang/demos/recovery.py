@@ -106,10 +106,8 @@ class SwitchRule:
             return None
         if self.closed_for >= self.missed_after and gap < MIN_HELD_GAP:
             return "missed_grasp"
-        if step >= self.random_step and not holding:
-            return "random"
-        if step >= self.random_step and self.while_holding:
-            return "holding"
+        if step >= self.random_step and (self.while_holding or not holding):
+            return "holding" if holding else "random"
         return None
 
 
